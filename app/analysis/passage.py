@@ -1,0 +1,98 @@
+"""One passage from raw strain to DAF, velocity bin and vehicle class (DESIGN steps 2-5).
+
+Validation of the physical ranges (step 1) belongs to the API schemas; this module only checks what
+it needs to compute (shapes, finiteness, positive rates).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from app.analysis.binning import velocity_bin
+from app.analysis.daf import dynamic_amplification
+from app.analysis.static_estimate import filter_span_samples, moving_average_static
+from app.analysis.vehicle_class import DEFAULT_GROUP_GAP_M, vehicle_class
+
+__all__ = ["PassageAnalysis", "analyse_passage"]
+
+
+@dataclass(frozen=True)
+class PassageAnalysis:
+    """Result of `analyse_passage`.
+
+    Attributes
+    ----------
+    daf : ndarray, shape (n_sensors,), float64
+        DAF per sensor in the row order of the input; NaN where undefined (see `app.analysis.daf`).
+    velocity_bin : int
+        Velocity bin index, ``floor(speed / bin width)``.
+    vehicle_class : str
+        Axle-group pattern, e.g. "1+1+3".
+    filter_span_samples : int
+        Odd moving-average span used, samples.
+    """
+
+    daf: NDArray[np.float64]
+    velocity_bin: int
+    vehicle_class: str
+    filter_span_samples: int
+
+
+def analyse_passage(
+    strain_microstrain: ArrayLike,
+    sampling_rate_hz: float,
+    f1_hz: float,
+    speed_m_s: float,
+    velocity_bin_width_m_s: float,
+    axle_spacings_m: Sequence[float],
+    *,
+    group_gap_m: float = DEFAULT_GROUP_GAP_M,
+) -> PassageAnalysis:
+    """Static estimate, DAF per sensor, velocity bin and vehicle class of one passage.
+
+    Parameters
+    ----------
+    strain_microstrain : array_like, shape (n_sensors, n_samples)
+        Measured strain, microstrain, tension positive, float32 or float64; finite.
+    sampling_rate_hz : float
+        Sampling rate, Hz.
+    f1_hz : float
+        The bridge's first natural frequency, Hz; sets the filter span ``p / f1``.
+    speed_m_s : float
+        Vehicle speed, m/s.
+    velocity_bin_width_m_s : float
+        Width of the velocity bins, m/s.
+    axle_spacings_m : sequence of float
+        Axle spacings front to back, m.
+    group_gap_m : float, optional
+        Spacing above which axles form separate groups, m.
+
+    Returns
+    -------
+    PassageAnalysis
+
+    Raises
+    ------
+    ValueError
+        On a record that is not 2-D, is empty or holds non-finite samples, or on bad scalars.
+    """
+    strain = np.asarray(strain_microstrain)
+    if strain.ndim != 2 or strain.shape[0] == 0 or strain.shape[1] == 0:
+        raise ValueError(f"strain_microstrain must be (n_sensors, n_samples), got shape {strain.shape}")
+    if not np.isfinite(strain).all():
+        raise ValueError("strain_microstrain holds NaN or infinite samples")
+    if not (math.isfinite(speed_m_s) and speed_m_s > 0):
+        raise ValueError(f"speed_m_s must be positive and finite, got {speed_m_s!r}")
+    span = filter_span_samples(sampling_rate_hz, f1_hz)
+    static = moving_average_static(strain, span)
+    return PassageAnalysis(
+        daf=dynamic_amplification(strain, static),
+        velocity_bin=velocity_bin(speed_m_s, velocity_bin_width_m_s),
+        vehicle_class=vehicle_class(axle_spacings_m, group_gap_m),
+        filter_span_samples=span,
+    )
