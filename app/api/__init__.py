@@ -1,0 +1,11 @@
+"""HTTP layer: one router module per resource; thin (validate, call a service, return)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+
+def routers() -> list[APIRouter]:
+    from app.api import health
+
+    return [health.router]

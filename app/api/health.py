@@ -1,0 +1,35 @@
+"""Liveness and readiness probes."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request
+from sqlalchemy import text
+
+from app.db.migrate import current_revision, head_revision
+from app.errors import ServiceUnavailable
+
+router = APIRouter(tags=["operations"])
+
+
+@router.get("/healthz")
+def healthz() -> dict[str, str]:
+    """The process is up (says nothing of the database)."""
+    return {"status": "ok"}
+
+
+@router.get("/readyz")
+def readyz(request: Request) -> dict[str, str]:
+    """The database answers and its schema is at the newest migration."""
+    engine = request.app.state.engine
+    try:
+        with engine.connect() as connection:
+            connection.execute(text("SELECT 1"))
+        current = current_revision(engine)
+    except Exception as exc:  # any driver error means "not ready", never a 500
+        raise ServiceUnavailable(f"database unreachable: {type(exc).__name__}") from exc
+    head = head_revision(request.app.state.settings.database_url)
+    if current != head:
+        raise ServiceUnavailable(
+            f"database schema at revision {current!r}, expected {head!r}: run 'shm migrate'"
+        )
+    return {"status": "ready", "database": engine.dialect.name, "revision": current or ""}

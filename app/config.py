@@ -1,0 +1,54 @@
+"""Service settings: every knob is an environment variable prefixed ``SHM_``.
+
+Built once by :func:`get_settings` (cached) and never at import time, so tests and
+commands can set the environment first and then ask for the settings.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+MIB = 1024 * 1024
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="SHM_", extra="ignore")
+
+    database_url: str = Field(
+        default=f"sqlite:///{Path('var/shm.sqlite3').as_posix()}",
+        description="SQLAlchemy URL; SQLite file by default, postgresql+psycopg://... in production.",
+    )
+    log_level: str = "INFO"
+    log_json: bool = Field(default=True, description="One JSON object per log line.")
+
+    # Ingestion limits: stated in the README and in every 413/422 that enforces them.
+    max_body_bytes: int = Field(default=16 * MIB, gt=0)
+    max_batch_body_bytes: int = Field(default=256 * MIB, gt=0)
+    max_batch_items: int = Field(default=100, gt=0, le=1000)
+    max_samples_per_trace: int = Field(default=65_536, gt=0)
+
+    # Worker.
+    worker_batch_size: int = Field(default=25, gt=0, le=500)
+    worker_poll_interval_s: float = Field(default=0.5, gt=0)
+    worker_lease_s: float = Field(
+        default=60.0, gt=0,
+        description="A claimed passage whose worker died is claimable again after this long.",
+    )
+    worker_max_attempts: int = Field(default=3, gt=0)
+    include_multiple_presence: bool = Field(
+        default=False,
+        description="Count passages flagged multiple_presence in windows and baselines.",
+    )
+
+    # Damage index defaults for new bridges.
+    default_min_passages_per_bin: int = Field(default=1, gt=0)
+    default_min_dynamic_increment: float = Field(default=0.01, ge=0)
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    return Settings()

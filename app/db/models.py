@@ -1,0 +1,224 @@
+"""Tables. Schemas for the API live in app/api; these classes are storage only.
+
+Raw data (passages and their traces) is the system of record. Everything else here
+(DAF rows, window accumulators, window DI, baseline bins) is derived and can be
+rebuilt from the raw data by ``shm reprocess``.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    Boolean,
+    CheckConstraint,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import Mapped, mapped_column, relationship
+
+from app.db.base import Base, BigIntPK, UTCDateTime
+
+PASSAGE_STATUSES = ("queued", "processing", "processed", "rejected")
+
+
+class Bridge(Base):
+    __tablename__ = "bridges"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True)
+    span_m: Mapped[float] = mapped_column(Float)
+    width_m: Mapped[float] = mapped_column(Float)
+    f1_hz: Mapped[float] = mapped_column(Float)
+    window_s: Mapped[int] = mapped_column(Integer)
+    velocity_bin_m_s: Mapped[float] = mapped_column(Float)
+    min_passages_per_bin: Mapped[int] = mapped_column(Integer)
+    min_dynamic_increment: Mapped[float] = mapped_column(Float)
+    active_baseline_id: Mapped[int | None] = mapped_column(
+        ForeignKey("baselines.id", use_alter=True, ondelete="SET NULL"), nullable=True
+    )
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime)
+
+    sensors: Mapped[list[Sensor]] = relationship(
+        back_populates="bridge", order_by="Sensor.position", lazy="selectin"
+    )
+
+    __table_args__ = (
+        CheckConstraint("span_m > 0 AND width_m > 0 AND f1_hz > 0", name="positive_geometry"),
+        CheckConstraint("window_s > 0 AND velocity_bin_m_s > 0", name="positive_binning"),
+    )
+
+
+class Sensor(Base):
+    __tablename__ = "sensors"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    bridge_id: Mapped[int] = mapped_column(ForeignKey("bridges.id", ondelete="CASCADE"))
+    code: Mapped[str] = mapped_column(String(64))
+    position: Mapped[int] = mapped_column(Integer, doc="Order in which the bridge lists it.")
+    x_m: Mapped[float] = mapped_column(Float)
+    y_m: Mapped[float] = mapped_column(Float)
+    sensor_group: Mapped[str] = mapped_column(String(64))
+
+    bridge: Mapped[Bridge] = relationship(back_populates="sensors")
+
+    __table_args__ = (UniqueConstraint("bridge_id", "code"),)
+
+
+class Passage(Base):
+    """One truck passage as the vendor sent it, plus its processing state."""
+
+    __tablename__ = "passages"
+
+    id: Mapped[int] = mapped_column(BigIntPK, primary_key=True, autoincrement=True)
+    bridge_id: Mapped[int] = mapped_column(ForeignKey("bridges.id", ondelete="CASCADE"))
+    vendor_passage_id: Mapped[str] = mapped_column(String(200))
+    body_sha256: Mapped[str] = mapped_column(
+        String(64), doc="Digest of the canonical body: tells a retry from a conflict."
+    )
+    measured_at: Mapped[datetime] = mapped_column(UTCDateTime)
+    received_at: Mapped[datetime] = mapped_column(UTCDateTime)
+    speed_m_s: Mapped[float] = mapped_column(Float)
+    axle_weights_kn: Mapped[list[float]] = mapped_column(JSON)
+    axle_spacings_m: Mapped[list[float]] = mapped_column(JSON)
+    sampling_rate_hz: Mapped[float] = mapped_column(Float)
+    n_samples: Mapped[int] = mapped_column(Integer)
+    missing_sensors: Mapped[list[str]] = mapped_column(JSON)
+    temperature_c: Mapped[float | None] = mapped_column(Float, nullable=True)
+    lane: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    multiple_presence: Mapped[bool] = mapped_column(Boolean, default=False)
+
+    status: Mapped[str] = mapped_column(String(16), default="queued")
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    claim_token: Mapped[str | None] = mapped_column(String(36), nullable=True)
+    lease_expires_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    last_error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    processed_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+
+    # Results of processing (null until processed).
+    velocity_bin: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    vehicle_class: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    window_start: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    filter_span_samples: Mapped[int | None] = mapped_column(Integer, nullable=True)
+
+    __table_args__ = (
+        UniqueConstraint("bridge_id", "vendor_passage_id"),
+        CheckConstraint(
+            "status IN ('queued', 'processing', 'processed', 'rejected')", name="known_status"
+        ),
+        CheckConstraint("attempts >= 0", name="attempts_non_negative"),
+        Index("ix_passages_bridge_measured", "bridge_id", "measured_at"),
+        # The claim query scans only unfinished passages.
+        Index("ix_passages_status_id", "status", "id"),
+    )
+
+
+class PassageTrace(Base):
+    """Raw strain, float32 little-endian, row-major (n_sensors, n_samples) in sensor_codes order."""
+
+    __tablename__ = "passage_traces"
+
+    passage_id: Mapped[int] = mapped_column(
+        BigInteger().with_variant(Integer(), "sqlite"),
+        ForeignKey("passages.id", ondelete="CASCADE"),
+        primary_key=True,
+    )
+    sensor_codes: Mapped[list[str]] = mapped_column(JSON)
+    strain_microstrain_f32: Mapped[bytes] = mapped_column(LargeBinary)
+
+
+class PassageDaf(Base):
+    __tablename__ = "passage_dafs"
+
+    passage_id: Mapped[int] = mapped_column(
+        BigInteger().with_variant(Integer(), "sqlite"),
+        ForeignKey("passages.id", ondelete="CASCADE"),
+        primary_key=True,
+    )
+    sensor_id: Mapped[int] = mapped_column(
+        ForeignKey("sensors.id", ondelete="CASCADE"), primary_key=True
+    )
+    daf: Mapped[float | None] = mapped_column(Float, nullable=True, doc="Null: no static response.")
+
+
+class DamageWindow(Base):
+    """One DI time window of a bridge; its row is the lock that serialises its updates."""
+
+    __tablename__ = "damage_windows"
+
+    bridge_id: Mapped[int] = mapped_column(
+        ForeignKey("bridges.id", ondelete="CASCADE"), primary_key=True
+    )
+    window_start: Mapped[datetime] = mapped_column(UTCDateTime, primary_key=True)
+    window_end: Mapped[datetime] = mapped_column(UTCDateTime)
+    n_passages: Mapped[int] = mapped_column(Integer, default=0)
+    baseline_id: Mapped[int | None] = mapped_column(
+        ForeignKey("baselines.id", ondelete="SET NULL"), nullable=True
+    )
+    di_percent: Mapped[float | None] = mapped_column(Float, nullable=True)
+    di_by_group_percent: Mapped[dict[str, float | None]] = mapped_column(JSON, default=dict)
+    n_bins: Mapped[int] = mapped_column(Integer, default=0)
+    n_cells: Mapped[int] = mapped_column(Integer, default=0)
+    coverage: Mapped[float | None] = mapped_column(Float, nullable=True)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime)
+
+
+class WindowAccumulator(Base):
+    """Running count, sum and sum of squares of DAF for one window cell."""
+
+    __tablename__ = "window_accumulators"
+
+    bridge_id: Mapped[int] = mapped_column(
+        ForeignKey("bridges.id", ondelete="CASCADE"), primary_key=True
+    )
+    window_start: Mapped[datetime] = mapped_column(UTCDateTime, primary_key=True)
+    vehicle_class: Mapped[str] = mapped_column(String(64), primary_key=True)
+    sensor_id: Mapped[int] = mapped_column(
+        ForeignKey("sensors.id", ondelete="CASCADE"), primary_key=True
+    )
+    velocity_bin: Mapped[int] = mapped_column(Integer, primary_key=True)
+    count: Mapped[int] = mapped_column(Integer)
+    sum_daf: Mapped[float] = mapped_column(Float)
+    sum_sq_daf: Mapped[float] = mapped_column(Float)
+
+
+class Baseline(Base):
+    __tablename__ = "baselines"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    bridge_id: Mapped[int] = mapped_column(ForeignKey("bridges.id", ondelete="CASCADE"))
+    name: Mapped[str] = mapped_column(String(200))
+    period_start: Mapped[datetime] = mapped_column(UTCDateTime)
+    period_end: Mapped[datetime] = mapped_column(UTCDateTime)
+    vehicle_class: Mapped[str] = mapped_column(String(64))
+    n_passages: Mapped[int] = mapped_column(Integer)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime)
+
+    bins: Mapped[list[BaselineBin]] = relationship(
+        order_by="(BaselineBin.sensor_id, BaselineBin.velocity_bin)", lazy="raise"
+    )
+
+    __table_args__ = (UniqueConstraint("bridge_id", "name"),)
+
+
+class BaselineBin(Base):
+    __tablename__ = "baseline_bins"
+
+    baseline_id: Mapped[int] = mapped_column(
+        ForeignKey("baselines.id", ondelete="CASCADE"), primary_key=True
+    )
+    sensor_id: Mapped[int] = mapped_column(
+        ForeignKey("sensors.id", ondelete="CASCADE"), primary_key=True
+    )
+    velocity_bin: Mapped[int] = mapped_column(Integer, primary_key=True)
+    count: Mapped[int] = mapped_column(Integer)
+    mean_daf: Mapped[float] = mapped_column(Float)
+    std_daf: Mapped[float] = mapped_column(Float)

@@ -1,0 +1,34 @@
+"""The FastAPI application factory."""
+
+from __future__ import annotations
+
+from fastapi import FastAPI
+
+from app.config import Settings, get_settings
+from app.db.engine import build_engine, session_factory
+from app.errors import install_problem_handlers
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+    app = FastAPI(
+        title="Bridge DAF monitor",
+        version="0.1.0",
+        description="Truck passages in, dynamic amplification factors and damage index out.",
+    )
+    engine = build_engine(settings.database_url)
+    app.state.settings = settings
+    app.state.engine = engine
+    app.state.session_factory = session_factory(engine)
+    install_problem_handlers(app)
+    _include_routers(app)
+    return app
+
+
+def _include_routers(app: FastAPI) -> None:
+    # Each resource module exposes `router`; imported here so that a missing module
+    # fails at start-up, not at the first request.
+    from app.api import routers
+
+    for router in routers():
+        app.include_router(router)
