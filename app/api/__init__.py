@@ -6,6 +6,6 @@ from fastapi import APIRouter
 
 
 def routers() -> list[APIRouter]:
-    from app.api import health
+    from app.api import baselines, bridges, damage, health, passages
 
-    return [health.router]
+    return [health.router, bridges.router, passages.router, baselines.router, damage.router]

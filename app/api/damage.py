@@ -1,0 +1,7 @@
+"""Routes for damage (placeholder until filled in)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+router = APIRouter(tags=["damage"])
