@@ -59,38 +59,54 @@ def filter_span_samples(sampling_rate_hz: float, f1_hz: float) -> int:
     return max(1, 2 * k + 1)
 
 
-def _odd_extension(x: NDArray[np.float64], half_span: int) -> NDArray[np.float64]:
-    """Extend ``x`` by ``half_span`` odd-padded samples on each side of the last axis.
+def _odd_extension(x: NDArray[np.floating], half_span: int) -> NDArray[np.float64]:
+    """Odd-padded copy of `x`, float64, preceded by one zero column (the running sums' origin).
 
     Parameters
     ----------
-    x : ndarray, shape (..., n_samples), float64
+    x : ndarray, shape (..., n_samples), n_samples >= 2
     half_span : int
         ``(span - 1) / 2``, >= 0.
 
     Returns
     -------
-    ndarray, shape (..., n_samples + 2 * half_span)
+    ndarray, shape (..., 1 + n_samples + 2 * half_span), float64
+        Column 0 is zero; columns ``1 .. 2 * half_span + n_samples`` hold the extended record,
+        extended index ``t`` (from ``-half_span``) at column ``t + half_span + 1``.
     """
     n = x.shape[-1]
-    if half_span == 0:
-        return x
-    first = x[..., :1]
-    last = x[..., -1:]
-    if half_span <= n - 1:
-        # Common case: one reflection at each end is enough (slices, no index arrays).
-        left = 2.0 * first - x[..., half_span:0:-1]
-        right = 2.0 * last - x[..., -2 : -half_span - 2 : -1]
-        return np.concatenate((left, x, right), axis=-1)
+    h = half_span
+    if h <= n - 1:
+        # Common case: one reflection at each end. Filled in place into one buffer because at
+        # 15 x 2,000 samples fresh temporaries (page faults) cost more than the arithmetic.
+        buf = np.empty(x.shape[:-1] + (n + 2 * h + 1,), dtype=np.float64)
+        buf[..., 0] = 0.0
+        buf[..., h + 1 : h + 1 + n] = x
+        if h:
+            first = buf[..., h + 1 : h + 2]
+            last = buf[..., h + n : h + n + 1]
+            # Column h + 1 + k holds x[k]: left pad columns 1..h take 2 x[0] - x[h..1],
+            # right pad columns n+h+1..n+2h take 2 x[n-1] - x[n-2..n-1-h].
+            np.subtract(2.0 * first, buf[..., 2 * h + 1 : h + 1 : -1], out=buf[..., 1 : h + 1])
+            np.subtract(2.0 * last, buf[..., h + n - 1 : n - 1 : -1], out=buf[..., h + 1 + n :])
+        return buf
     # Span longer than the record: repeated point reflection. Extended index t maps to
-    # r = t mod P (P = 2 (n - 1)) in the base period plus q = floor(t / P) times the rise 2 (x[n-1] - x[0]).
+    # r = t mod P (P = 2 (n - 1)) in the base period plus q = floor(t / P) times the rise
+    # 2 (x[n-1] - x[0]) over one period.
+    x64 = np.asarray(x, dtype=np.float64)
+    first = x64[..., :1]
+    last = x64[..., -1:]
     period = 2 * (n - 1)
-    t = np.arange(-half_span, n + half_span)
+    t = np.arange(-h, n + h)
     q, r = np.divmod(t, period)
     mirrored = r > n - 1
     source = np.where(mirrored, period - r, r)
-    base = np.where(mirrored, 2.0 * last - x[..., source], x[..., source])
-    return base + q * (2.0 * (last - first))
+    extended = np.where(mirrored, 2.0 * last - x64[..., source], x64[..., source]) + q * (
+        2.0 * (last - first)
+    )
+    buf = np.zeros(x.shape[:-1] + (n + 2 * h + 1,), dtype=np.float64)
+    buf[..., 1:] = extended
+    return buf
 
 
 def moving_average_static(strain: ArrayLike, span_samples: int) -> NDArray[np.float64]:
@@ -119,15 +135,16 @@ def moving_average_static(strain: ArrayLike, span_samples: int) -> NDArray[np.fl
     span = int(span_samples)
     if span != span_samples or span < 1 or span % 2 == 0:
         raise ValueError(f"span_samples must be a positive odd integer, got {span_samples!r}")
-    x = np.asarray(strain, dtype=np.float64)
+    x = np.asarray(strain)
     if x.ndim == 0 or x.shape[-1] == 0:
         raise ValueError("strain must have at least one sample on its last axis")
     n = x.shape[-1]
     if span == 1 or n == 1:
         # A one-sample window, or a single sample whose odd extension is constant.
-        return x.copy()
-    extended = _odd_extension(x, (span - 1) // 2)
-    # Running sums with a leading zero: window sum = c[i + span] - c[i], one pass, O(n).
-    csum = np.zeros(extended.shape[:-1] + (extended.shape[-1] + 1,), dtype=np.float64)
-    np.cumsum(extended, axis=-1, out=csum[..., 1:])
-    return (csum[..., span:] - csum[..., :-span]) / span
+        return x.astype(np.float64, copy=True)
+    # Running sums in place: window sum = c[i + span] - c[i], one pass, O(n), float64.
+    csum = _odd_extension(x, (span - 1) // 2)
+    np.cumsum(csum, axis=-1, out=csum)
+    static = np.subtract(csum[..., span:], csum[..., :-span])
+    static /= span
+    return static
