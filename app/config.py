@@ -45,7 +45,7 @@ class Settings(BaseSettings):
     )
 
     # Damage index defaults for new bridges.
-    default_min_passages_per_bin: int = Field(default=1, gt=0)
+    default_min_passages_per_bin: int = Field(default=3, gt=0)
     default_min_dynamic_increment: float = Field(default=0.01, ge=0)
 
 

@@ -1,0 +1,104 @@
+"""Baselines and their bins."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from datetime import datetime
+
+from sqlalchemy import and_, delete, func, select
+from sqlalchemy.orm import Session
+
+from app.db.models import Baseline, BaselineBin, Passage, PassageDaf
+
+
+def baseline_bins(session: Session, baseline_id: int) -> list[BaselineBin]:
+    return list(
+        session.scalars(
+            select(BaselineBin)
+            .where(BaselineBin.baseline_id == baseline_id)
+            .order_by(BaselineBin.sensor_id, BaselineBin.velocity_bin)
+        )
+    )
+
+
+def _counted_passages(bridge_id: int, start: datetime, end: datetime, include_multiple_presence: bool):  # type: ignore[no-untyped-def]
+    condition = and_(
+        Passage.bridge_id == bridge_id,
+        Passage.status == "processed",
+        Passage.measured_at >= start,
+        Passage.measured_at < end,
+    )
+    if not include_multiple_presence:
+        condition = and_(condition, Passage.multiple_presence.is_(False))
+    return condition
+
+
+def class_counts(
+    session: Session, bridge_id: int, start: datetime, end: datetime, include_multiple_presence: bool
+) -> list[tuple[str, int]]:
+    """Processed passages per vehicle class in a period, most frequent first."""
+    stmt = (
+        select(Passage.vehicle_class, func.count())
+        .where(_counted_passages(bridge_id, start, end, include_multiple_presence))
+        .group_by(Passage.vehicle_class)
+        .order_by(func.count().desc(), Passage.vehicle_class)
+    )
+    return [(row[0], int(row[1])) for row in session.execute(stmt)]
+
+
+def daf_sums_by_cell(
+    session: Session,
+    bridge_id: int,
+    start: datetime,
+    end: datetime,
+    vehicle_class: str,
+    include_multiple_presence: bool,
+) -> list[tuple[int, int, int, float, float]]:
+    """(sensor_id, velocity_bin, count, sum, sum of squares) of DAF over a period.
+
+    Sums, not means, come out of SQL: SQLite has no standard deviation, and the
+    sums are what the accumulators hold, so both paths share one formula.
+    """
+    stmt = (
+        select(
+            PassageDaf.sensor_id,
+            Passage.velocity_bin,
+            func.count(PassageDaf.daf),
+            func.sum(PassageDaf.daf),
+            func.sum(PassageDaf.daf * PassageDaf.daf),
+        )
+        .join(Passage, Passage.id == PassageDaf.passage_id)
+        .where(
+            _counted_passages(bridge_id, start, end, include_multiple_presence),
+            Passage.vehicle_class == vehicle_class,
+            PassageDaf.daf.is_not(None),
+        )
+        .group_by(PassageDaf.sensor_id, Passage.velocity_bin)
+    )
+    return [
+        (int(r[0]), int(r[1]), int(r[2]), float(r[3]), float(r[4])) for r in session.execute(stmt)
+    ]
+
+
+def count_passages(
+    session: Session, bridge_id: int, start: datetime, end: datetime, vehicle_class: str,
+    include_multiple_presence: bool,
+) -> int:
+    stmt = select(func.count()).select_from(Passage).where(
+        _counted_passages(bridge_id, start, end, include_multiple_presence),
+        Passage.vehicle_class == vehicle_class,
+    )
+    return int(session.scalar(stmt) or 0)
+
+
+def replace_bins(session: Session, baseline_id: int, bins: Sequence[BaselineBin]) -> None:
+    session.execute(delete(BaselineBin).where(BaselineBin.baseline_id == baseline_id))
+    session.add_all(bins)
+
+
+def baselines_of(session: Session, bridge_id: int, limit: int, offset: int) -> list[Baseline]:
+    stmt = (
+        select(Baseline).where(Baseline.bridge_id == bridge_id)
+        .order_by(Baseline.id).limit(limit).offset(offset)
+    )
+    return list(session.scalars(stmt))

@@ -1,0 +1,135 @@
+"""Window rows, their accumulators and their stored damage index."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from datetime import datetime
+
+from sqlalchemy import delete, select, update
+from sqlalchemy.dialects import postgresql, sqlite
+from sqlalchemy.orm import Session
+
+from app.db.models import DamageWindow, WindowAccumulator
+
+
+@dataclass(frozen=True)
+class CellSums:
+    """Count, sum and sum of squares of DAF for one (window, class, sensor, bin) cell."""
+
+    count: int
+    sum_daf: float
+    sum_sq_daf: float
+
+
+CellKey = tuple[datetime, str, int, int]  # window_start, vehicle_class, sensor_id, velocity_bin
+
+
+def _insert(session: Session):  # type: ignore[no-untyped-def]
+    return postgresql.insert if session.get_bind().dialect.name == "postgresql" else sqlite.insert
+
+
+def lock_windows(
+    session: Session, bridge_id: int, windows: Sequence[tuple[datetime, datetime]], now: datetime
+) -> None:
+    """Create missing window rows and lock all of them, in key order.
+
+    Taking window locks in one global order (by start) is what keeps two workers
+    that touch the same windows from deadlocking; ON CONFLICT DO NOTHING makes the
+    creation race-free when both create the same window.
+    """
+    if not windows:
+        return
+    insert = _insert(session)
+    rows = [
+        {"bridge_id": bridge_id, "window_start": start, "window_end": end, "n_passages": 0,
+         "di_by_group_percent": {}, "n_bins": 0, "n_cells": 0, "updated_at": now}
+        for start, end in sorted(set(windows))
+    ]
+    session.execute(insert(DamageWindow).values(rows).on_conflict_do_nothing())
+    starts = sorted({start for start, _ in windows})
+    session.execute(
+        select(DamageWindow.window_start)
+        .where(DamageWindow.bridge_id == bridge_id, DamageWindow.window_start.in_(starts))
+        .order_by(DamageWindow.window_start)
+        .with_for_update()
+    ).all()
+
+
+def add_to_accumulators(
+    session: Session, bridge_id: int, cells: Mapping[CellKey, CellSums]
+) -> None:
+    """Add a batch's sums to the stored accumulators (upsert)."""
+    if not cells:
+        return
+    insert = _insert(session)
+    rows = [
+        {"bridge_id": bridge_id, "window_start": window_start, "vehicle_class": vehicle_class,
+         "sensor_id": sensor_id, "velocity_bin": velocity_bin, "count": sums.count,
+         "sum_daf": sums.sum_daf, "sum_sq_daf": sums.sum_sq_daf}
+        for (window_start, vehicle_class, sensor_id, velocity_bin), sums in sorted(cells.items())
+    ]
+    stmt = insert(WindowAccumulator)
+    stmt = stmt.on_conflict_do_update(
+        index_elements=["bridge_id", "window_start", "vehicle_class", "sensor_id", "velocity_bin"],
+        set_={
+            "count": WindowAccumulator.count + stmt.excluded.count,
+            "sum_daf": WindowAccumulator.sum_daf + stmt.excluded.sum_daf,
+            "sum_sq_daf": WindowAccumulator.sum_sq_daf + stmt.excluded.sum_sq_daf,
+        },
+    )
+    session.execute(stmt, rows)
+
+
+def add_passage_counts(
+    session: Session, bridge_id: int, counts: Mapping[datetime, int], now: datetime
+) -> None:
+    for window_start, n in counts.items():
+        session.execute(
+            update(DamageWindow)
+            .where(DamageWindow.bridge_id == bridge_id, DamageWindow.window_start == window_start)
+            .values(n_passages=DamageWindow.n_passages + n, updated_at=now)
+        )
+
+
+def accumulator_rows(
+    session: Session, bridge_id: int, vehicle_class: str, window_starts: Iterable[datetime] | None
+) -> list[WindowAccumulator]:
+    """Accumulators of one class, for the given windows (all windows when None)."""
+    stmt = select(WindowAccumulator).where(
+        WindowAccumulator.bridge_id == bridge_id, WindowAccumulator.vehicle_class == vehicle_class
+    )
+    if window_starts is not None:
+        stmt = stmt.where(WindowAccumulator.window_start.in_(list(window_starts)))
+    return list(session.scalars(stmt))
+
+
+def windows_of(
+    session: Session, bridge_id: int, window_starts: Iterable[datetime] | None = None
+) -> list[DamageWindow]:
+    stmt = select(DamageWindow).where(DamageWindow.bridge_id == bridge_id)
+    if window_starts is not None:
+        stmt = stmt.where(DamageWindow.window_start.in_(list(window_starts)))
+    return list(session.scalars(stmt.order_by(DamageWindow.window_start)))
+
+
+def windows_between(
+    session: Session, bridge_id: int, start: datetime | None, end: datetime | None, limit: int
+) -> list[DamageWindow]:
+    stmt = select(DamageWindow).where(DamageWindow.bridge_id == bridge_id)
+    if start is not None:
+        stmt = stmt.where(DamageWindow.window_end > start)
+    if end is not None:
+        stmt = stmt.where(DamageWindow.window_start < end)
+    return list(session.scalars(stmt.order_by(DamageWindow.window_start).limit(limit)))
+
+
+def delete_derived_windows(session: Session, bridge_id: int) -> None:
+    session.execute(delete(WindowAccumulator).where(WindowAccumulator.bridge_id == bridge_id))
+    session.execute(delete(DamageWindow).where(DamageWindow.bridge_id == bridge_id))
+
+
+__all__ = [
+    "CellKey", "CellSums", "accumulator_rows", "add_passage_counts", "add_to_accumulators",
+    "delete_derived_windows", "lock_windows", "windows_between", "windows_of"
+]

@@ -1,0 +1,103 @@
+"""Stored damage index of each window: recomputed from accumulators and the active baseline.
+
+A window's DI is a function of its accumulators and the active baseline only, so
+this module never reads a trace: activating a baseline recomputes every window in
+one pass over the accumulator table.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from datetime import datetime
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.analysis.damage_index import DamageIndex, damage_index, mean_and_std_from_sums
+from app.db.models import Baseline, BaselineBin, Bridge, DamageWindow, WindowAccumulator
+from app.db.repositories.baselines import baseline_bins
+from app.db.repositories.windows import accumulator_rows, windows_of
+
+
+def window_damage_index(
+    bridge: Bridge,
+    bins: Sequence[BaselineBin],
+    accumulators: Sequence[WindowAccumulator],
+) -> DamageIndex:
+    """Equation (10) for one window: dense (sensor, bin) cells built from stored rows."""
+    sensor_row = {sensor.id: row for row, sensor in enumerate(bridge.sensors)}
+    velocity_bins = sorted({b.velocity_bin for b in bins} | {a.velocity_bin for a in accumulators})
+    column = {velocity_bin: col for col, velocity_bin in enumerate(velocity_bins)}
+    shape = (len(bridge.sensors), max(len(velocity_bins), 1))
+
+    baseline_mean = np.full(shape, np.nan)
+    baseline_count = np.zeros(shape, dtype=np.int64)
+    for b in bins:
+        if b.sensor_id in sensor_row:
+            baseline_mean[sensor_row[b.sensor_id], column[b.velocity_bin]] = b.mean_daf
+            baseline_count[sensor_row[b.sensor_id], column[b.velocity_bin]] = b.count
+
+    count = np.zeros(shape, dtype=np.int64)
+    total = np.zeros(shape)
+    total_sq = np.zeros(shape)
+    for a in accumulators:
+        if a.sensor_id in sensor_row:
+            cell = (sensor_row[a.sensor_id], column[a.velocity_bin])
+            count[cell] += a.count
+            total[cell] += a.sum_daf
+            total_sq[cell] += a.sum_sq_daf
+    window_mean, _ = mean_and_std_from_sums(count, total, total_sq)
+
+    return damage_index(
+        window_mean, count, baseline_mean, baseline_count,
+        sensor_groups=[sensor.sensor_group for sensor in bridge.sensors],
+        sensor_codes=[sensor.code for sensor in bridge.sensors],
+        min_passages_per_bin=bridge.min_passages_per_bin,
+        min_dynamic_increment=bridge.min_dynamic_increment,
+    )
+
+
+def _store(window: DamageWindow, baseline_id: int | None, result: DamageIndex | None, now: datetime) -> None:
+    window.baseline_id = baseline_id
+    window.updated_at = now
+    if result is None:
+        window.di_percent, window.di_by_group_percent = None, {}
+        window.n_bins, window.n_cells, window.coverage = 0, 0, None
+        return
+    window.di_percent = result.di_percent
+    window.di_by_group_percent = dict(result.di_by_group_percent)
+    window.n_bins = result.n_bins
+    window.n_cells = result.n_cells_used
+    window.coverage = result.coverage
+
+
+def active_baseline(session: Session, bridge_id: int) -> Baseline | None:
+    """The active baseline as committed now (read fresh: another transaction may have switched it)."""
+    baseline_id = session.scalar(select(Bridge.active_baseline_id).where(Bridge.id == bridge_id))
+    return session.get(Baseline, baseline_id) if baseline_id is not None else None
+
+
+def refresh_windows(
+    session: Session, bridge: Bridge, window_starts: Iterable[datetime] | None, now: datetime
+) -> list[DamageWindow]:
+    """Recompute and store the DI of the given windows (all of the bridge's when None).
+
+    The caller holds the window locks (worker) or the bridge lock (activation).
+    """
+    starts = None if window_starts is None else sorted(set(window_starts))
+    windows = windows_of(session, bridge.id, starts)
+    baseline = active_baseline(session, bridge.id)
+    if baseline is None:
+        for window in windows:
+            _store(window, None, None, now)
+        return windows
+    bins = baseline_bins(session, baseline.id)
+    by_window: dict[datetime, list[WindowAccumulator]] = defaultdict(list)
+    for row in accumulator_rows(session, bridge.id, baseline.vehicle_class, starts):
+        by_window[row.window_start].append(row)
+    for window in windows:
+        result = window_damage_index(bridge, bins, by_window.get(window.window_start, []))
+        _store(window, baseline.id, result, now)
+    return windows

@@ -1,0 +1,81 @@
+"""Database factories for worker and service tests: rows as the ingestion API stores them.
+
+They write the tables directly, so worker tests do not depend on the HTTP layer;
+the API's own tests check that ingestion stores exactly this shape.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from datetime import UTC, datetime, timedelta
+
+import numpy as np
+from sqlalchemy.orm import Session
+
+from app.db.models import Bridge, Passage, PassageTrace, Sensor
+from tests import synthetic
+
+T0 = datetime(2026, 12, 1, tzinfo=UTC)
+
+
+def make_bridge(session: Session, name: str = "Synthetic bridge", **overrides: object) -> Bridge:
+    body = synthetic.bridge_body(name)
+    fields = {
+        "span_m": body["span_m"], "width_m": body["width_m"], "f1_hz": body["f1_hz"],
+        "window_s": body["window_s"], "velocity_bin_m_s": body["velocity_bin_m_s"],
+        "min_passages_per_bin": 1, "min_dynamic_increment": 0.01,
+    }
+    fields.update(overrides)
+    bridge = Bridge(name=name, created_at=datetime.now(UTC), **fields)
+    bridge.sensors = [
+        Sensor(code=s["code"], position=i, x_m=s["x_m"], y_m=s["y_m"], sensor_group=s["group"])
+        for i, s in enumerate(body["sensors"])
+    ]
+    session.add(bridge)
+    session.flush()
+    return bridge
+
+
+def make_passage(
+    session: Session,
+    bridge: Bridge,
+    vendor_id: str,
+    measured_at: datetime,
+    speed_m_s: float,
+    *,
+    multiple_presence: bool = False,
+    **synthetic_options: object,
+) -> Passage:
+    record = synthetic.synthetic_passage(speed_m_s, **synthetic_options)  # type: ignore[arg-type]
+    strain = record.total_microstrain.astype("<f4")
+    passage = Passage(
+        bridge_id=bridge.id, vendor_passage_id=vendor_id,
+        body_sha256=hashlib.sha256(strain.tobytes()).hexdigest(),
+        measured_at=measured_at, received_at=datetime.now(UTC), speed_m_s=speed_m_s,
+        axle_weights_kn=list(record.axle_weights_kn), axle_spacings_m=list(record.axle_spacings_m),
+        sampling_rate_hz=record.sampling_rate_hz, n_samples=strain.shape[1], missing_sensors=[],
+        multiple_presence=multiple_presence, status="queued", attempts=0,
+    )
+    session.add(passage)
+    session.flush()
+    session.add(PassageTrace(
+        passage_id=passage.id, sensor_codes=list(record.sensor_codes),
+        strain_microstrain_f32=np.ascontiguousarray(strain).tobytes(),
+    ))
+    return passage
+
+
+def speeds_m_s(n: int, seed: int, low: float = 15.0, high: float = 18.0) -> np.ndarray:
+    """Speeds drawn so that each 0.3 m/s bin gets several passages."""
+    return np.random.default_rng(seed).uniform(low, high, size=n)
+
+
+def fleet(
+    session: Session, bridge: Bridge, n: int, start: datetime, spacing: timedelta,
+    *, prefix: str, seed: int, damage: float = 0.0,
+) -> list[Passage]:
+    return [
+        make_passage(session, bridge, f"{prefix}-{i}", start + i * spacing, float(v),
+                     damage=damage, dynamic_phase_rad=0.3 * (i % 7))
+        for i, v in enumerate(speeds_m_s(n, seed))
+    ]

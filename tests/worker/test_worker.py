@@ -1,0 +1,161 @@
+"""The worker end to end on a real database (SQLite and PostgreSQL)."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from datetime import timedelta
+
+import numpy as np
+import pytest
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from app.analysis.damage_index import damage_index
+from app.config import Settings
+from app.db.engine import build_engine, session_factory, unit_of_work
+from app.db.models import Bridge, DamageWindow, Passage, PassageDaf, WindowAccumulator
+from app.services.baselines import create_baseline
+from app.services.windows import window_bounds
+from app.worker.loop import Worker, utc_now
+from tests.factories import T0, fleet, make_bridge
+
+DAY = timedelta(days=1)
+
+
+@pytest.fixture
+def factory(database_url: str):  # type: ignore[no-untyped-def]
+    engine = build_engine(database_url)
+    yield session_factory(engine)
+    engine.dispose()
+
+
+def settings_for(database_url: str, **overrides: object) -> Settings:
+    return Settings(database_url=database_url, worker_batch_size=20, **overrides)
+
+
+def di_from_scratch(session: Session, bridge: Bridge, baseline_id: int) -> dict:
+    """DI per window straight from the processed passages' DAF rows (no accumulators)."""
+    from app.db.models import Baseline, BaselineBin
+
+    baseline = session.get(Baseline, baseline_id)
+    bins = {(b.sensor_id, b.velocity_bin): (b.mean_daf, b.count)
+            for b in session.scalars(select(BaselineBin).where(BaselineBin.baseline_id == baseline_id))}
+    rows = session.execute(
+        select(Passage.measured_at, Passage.velocity_bin, PassageDaf.sensor_id, PassageDaf.daf)
+        .join(PassageDaf, PassageDaf.passage_id == Passage.id)
+        .where(Passage.bridge_id == bridge.id, Passage.status == "processed",
+               Passage.vehicle_class == baseline.vehicle_class, Passage.multiple_presence.is_(False),
+               PassageDaf.daf.is_not(None))
+    ).all()
+    values: dict = defaultdict(lambda: defaultdict(list))
+    for measured_at, velocity_bin, sensor_id, daf in rows:
+        values[window_bounds(measured_at, bridge.window_s)[0]][(sensor_id, velocity_bin)].append(daf)
+    sensor_ids = [s.id for s in bridge.sensors]
+    result = {}
+    for window_start, cells in values.items():
+        all_bins = sorted({b for _, b in cells} | {b for _, b in bins})
+        shape = (len(sensor_ids), len(all_bins))
+        w_mean, w_count = np.full(shape, np.nan), np.zeros(shape, int)
+        b_mean, b_count = np.full(shape, np.nan), np.zeros(shape, int)
+        for i, sid in enumerate(sensor_ids):
+            for j, vb in enumerate(all_bins):
+                if (sid, vb) in cells:
+                    w_mean[i, j], w_count[i, j] = np.mean(cells[(sid, vb)]), len(cells[(sid, vb)])
+                if (sid, vb) in bins:
+                    b_mean[i, j], b_count[i, j] = bins[(sid, vb)]
+        result[window_start] = damage_index(
+            w_mean, w_count, b_mean, b_count, [s.sensor_group for s in bridge.sensors],
+            min_passages_per_bin=bridge.min_passages_per_bin,
+            min_dynamic_increment=bridge.min_dynamic_increment,
+        )
+    return result
+
+
+def test_baseline_then_damage_raises_di_and_stored_equals_scratch(factory, database_url: str) -> None:
+    with unit_of_work(factory) as session:
+        bridge = make_bridge(session)
+        fleet(session, bridge, 120, T0, DAY * 3 / 120, prefix="healthy", seed=1)
+        fleet(session, bridge, 60, T0 + 3 * DAY, DAY / 60, prefix="still-healthy", seed=2)
+        fleet(session, bridge, 60, T0 + 4 * DAY, DAY / 60, prefix="damaged", seed=3, damage=0.5)
+        bridge_id = bridge.id
+    worker = Worker(factory, settings_for(database_url))
+    assert worker.drain() == 240
+
+    with unit_of_work(factory) as session:
+        bridge = session.get(Bridge, bridge_id)
+        baseline = create_baseline(
+            session, bridge, name="healthy", start=T0, end=T0 + 3 * DAY, vehicle_class=None,
+            activate=True, include_multiple_presence=False, now=utc_now(),
+        )
+        assert baseline.vehicle_class == "1+1+3"
+        assert baseline.n_passages == 120
+    with unit_of_work(factory) as session:
+        bridge = session.get(Bridge, bridge_id)
+        windows = {w.window_start: w for w in session.scalars(select(DamageWindow))}
+        healthy = windows[window_bounds(T0 + 3 * DAY, 86400)[0]]
+        damaged = windows[window_bounds(T0 + 4 * DAY, 86400)[0]]
+        assert healthy.di_percent is not None and damaged.di_percent is not None
+        assert damaged.di_percent > 3 * healthy.di_percent
+        assert damaged.di_by_group_percent["C"] > damaged.di_by_group_percent["A"]
+        scratch = di_from_scratch(session, bridge, baseline.id)
+        assert set(scratch) == set(windows)
+        for start, window in windows.items():
+            assert window.di_percent == pytest.approx(scratch[start].di_percent, rel=1e-9)
+            assert window.n_bins == scratch[start].n_bins
+            assert window.coverage == pytest.approx(scratch[start].coverage)
+            for group, value in scratch[start].di_by_group_percent.items():
+                assert window.di_by_group_percent[group] == pytest.approx(value, rel=1e-9)
+
+
+def test_accumulators_conserve_every_daf(factory, database_url: str) -> None:
+    with unit_of_work(factory) as session:
+        bridge = make_bridge(session)
+        fleet(session, bridge, 45, T0, timedelta(hours=1), prefix="p", seed=4)
+    Worker(factory, settings_for(database_url)).drain()
+    with unit_of_work(factory) as session:
+        n_daf, sum_daf = session.execute(
+            select(func.count(PassageDaf.daf), func.sum(PassageDaf.daf))
+        ).one()
+        n_acc, sum_acc = session.execute(
+            select(func.sum(WindowAccumulator.count), func.sum(WindowAccumulator.sum_daf))
+        ).one()
+        assert n_daf == 45 * 15 == n_acc
+        assert sum_acc == pytest.approx(sum_daf, rel=1e-12)
+        n_passages = session.scalar(select(func.sum(DamageWindow.n_passages)))
+        assert n_passages == 45
+
+
+def test_multiple_presence_is_processed_but_not_counted(factory, database_url: str) -> None:
+    from tests.factories import make_passage
+
+    with unit_of_work(factory) as session:
+        bridge = make_bridge(session)
+        make_passage(session, bridge, "solo", T0, 16.0)
+        make_passage(session, bridge, "two-trucks", T0 + timedelta(minutes=1), 16.1,
+                     multiple_presence=True)
+    Worker(factory, settings_for(database_url)).drain()
+    with unit_of_work(factory) as session:
+        statuses = session.scalars(select(Passage.status)).all()
+        assert statuses == ["processed", "processed"]
+        assert session.scalar(select(func.sum(WindowAccumulator.count))) == 15
+        assert session.scalar(select(func.count()).select_from(PassageDaf)) == 30
+
+
+def test_failing_passage_is_retried_then_rejected_without_blocking(factory, database_url: str) -> None:
+    from app.db.models import PassageTrace
+
+    with unit_of_work(factory) as session:
+        bridge = make_bridge(session)
+        passages = fleet(session, bridge, 5, T0, timedelta(minutes=5), prefix="p", seed=5)
+        broken = session.get(PassageTrace, passages[2].id)
+        broken.strain_microstrain_f32 = broken.strain_microstrain_f32[:-8]  # corrupt: wrong length
+        broken_id = passages[2].id
+    worker = Worker(factory, settings_for(database_url, worker_max_attempts=3))
+    worker.drain()
+    with unit_of_work(factory) as session:
+        statuses = dict(session.execute(select(Passage.id, Passage.status)).all())
+        assert statuses.pop(broken_id) == "rejected"
+        assert set(statuses.values()) == {"processed"}
+        rejected = session.get(Passage, broken_id)
+        assert rejected.attempts == 3
+        assert "ValueError" in rejected.last_error and "3 attempt" in rejected.last_error
