@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
 from fastapi import FastAPI
 
 from app.config import Settings, get_settings
@@ -9,12 +12,31 @@ from app.db.engine import build_engine, session_factory
 from app.errors import install_problem_handlers
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
+def create_app(settings: Settings | None = None, *, run_worker: bool = False) -> FastAPI:
+    """The API; with ``run_worker`` a worker thread runs beside it (the embedded setup)."""
     settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        worker = None
+        if run_worker:
+            from app.worker.loop import start_worker_thread
+
+            worker = start_worker_thread(app.state.session_factory, settings)
+        try:
+            yield
+        finally:
+            if worker is not None:
+                thread, stop = worker
+                stop.set()  # the batch in hand finishes; its transaction is never cut
+                thread.join(timeout=60)
+            app.state.engine.dispose()
+
     app = FastAPI(
         title="Bridge DAF monitor",
         version="0.1.0",
         description="Truck passages in, dynamic amplification factors and damage index out.",
+        lifespan=lifespan,
     )
     engine = build_engine(settings.database_url)
     app.state.settings = settings
