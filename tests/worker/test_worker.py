@@ -159,3 +159,37 @@ def test_failing_passage_is_retried_then_rejected_without_blocking(factory, data
         rejected = session.get(Passage, broken_id)
         assert rejected.attempts == 3
         assert "ValueError" in rejected.last_error and "3 attempt" in rejected.last_error
+
+
+def test_reprocess_rebuilds_the_stored_di(factory, database_url: str) -> None:
+    from app.services.reprocess import reprocess_bridge, stored_di
+
+    with unit_of_work(factory) as session:
+        bridge = make_bridge(session)
+        fleet(session, bridge, 60, T0, DAY / 30, prefix="h", seed=6)
+        fleet(session, bridge, 30, T0 + 2 * DAY, DAY / 30, prefix="d", seed=7, damage=0.4)
+        bridge_id = bridge.id
+    settings = settings_for(database_url)
+    Worker(factory, settings).drain()
+    with unit_of_work(factory) as session:
+        create_baseline(session, session.get(Bridge, bridge_id), name="h", start=T0,
+                        end=T0 + 2 * DAY, vehicle_class=None, activate=True,
+                        include_multiple_presence=False, now=utc_now())
+    with unit_of_work(factory) as session:
+        before = stored_di(session, bridge_id)
+    assert len(before) == 3 and all(v is not None for v in before.values())
+
+    report = reprocess_bridge(settings, bridge_id, progress=False)
+    assert report.ok and report.processed == 90
+    with unit_of_work(factory) as session:
+        after = stored_di(session, bridge_id)
+    assert after.keys() == before.keys()
+    for start in before:
+        assert after[start] == pytest.approx(before[start], rel=1e-9)
+
+    # A changed f1 changes the filter span, hence the DAFs and the DI.
+    changed = reprocess_bridge(settings, bridge_id, f1_hz=3.9, progress=False)
+    assert changed.ok and changed.max_di_change_percent > 0
+    with unit_of_work(factory) as session:
+        spans = set(session.scalars(select(Passage.filter_span_samples)))
+    assert spans == {257}  # 1000 Hz / 3.9 Hz = 256.4 -> nearest odd 257
