@@ -20,30 +20,38 @@ Shapes (longitudinal), centred at ``centre_x_m`` with half length ``h = length_m
 
 Which reproduces Table 2
 ------------------------
-Measured with this package's 3078-DOF plate (healthy f1 = 4.2416 Hz), relative
-change of f1 in %, paper's Table 2 in brackets:
+Measured with this package's 3078-DOF plate (healthy f1 = 4.2401 Hz, Table 2:
+4.24), relative change of f1 in %, Table 2 in brackets:
 
-=============================  ==============  ===============  ===============
-loss, shape and position        full_through   part_through_1   part_through_2
-=============================  ==============  ===============  ===============
-10 %, uniform at 8.0 m           -1.44 (-1.41)    -0.71 (-0.70)    -0.71 (-0.70)
-30 %, uniform at 8.0 m           -5.24 (-5.23)    -2.46 (-2.35)    -2.46 (-2.35)
-10 %, triangular at 10.0 m       -0.85            -0.42            -0.42
-30 %, triangular at 10.0 m       -2.74            -1.31            -1.31
-10 %, triangular at 8.0 m        -0.74            -0.37            -0.37
-30 %, triangular at 8.0 m        -2.38            -1.13            -1.13
-=============================  ==============  ===============  ===============
+===============================  ==============  ===============  ===============
+loss, shape, centre               full_through    part_through_1   part_through_2
+===============================  ==============  ===============  ===============
+10 %, uniform, 8.0 m              -1.44 (-1.41)   -0.71 (-0.70)    -0.71 (-0.70)
+30 %, uniform, 8.0 m              -5.24 (-5.23)   -2.46 (-2.35)    -2.46 (-2.35)
+10 %, uniform, 10.0 m             -1.59           -0.78            -0.78
+30 %, uniform, 10.0 m             -5.72           -2.70            -2.70
+10 %, triangular, 10.0 m          -0.78           -0.39            -0.39
+30 %, triangular, 10.0 m          -2.68           -1.29            -1.29
+10 %, triangular, 8.0 m           -0.71           -0.35            -0.35
+30 %, triangular, 8.0 m           -2.43           -1.17            -1.17
+10 %, triangular 6 m base, 10 m   -1.51           -0.74            -0.74
+30 %, triangular 6 m base, 10 m   -5.04           -2.42            -2.42
+===============================  ==============  ===============  ===============
 
-A triangular loss removes half the stiffness-length of a uniform one and is
-largest where the curvature of the first mode is largest (midspan), so midspan
-is its best position, and even there 30 % full-through gives only -2.7 %
-against the paper's -5.2 %: the triangular shape as described cannot produce
-Table 2. A uniform loss centred 8.0 m from the entry support does (to 0.03
-percentage points for full-through; part-through is about 0.1 point larger
-than the paper at 30 %). The default reproduction therefore uses
-``shape="uniform"``, ``centre_x_m=8.0`` (see ``/work/shared/DESIGN.md``).
-The two part-through extents give the same f1 change because the first mode
-is symmetric about the deck centre line.
+A triangular loss has half the stiffness-length of a uniform one of the same
+peak, and it bites hardest where the first mode's curvature is largest, at
+midspan (a scan of the centre over the span confirms it: -0.30 % at 2 m,
+-2.68 % at 10 m for 30 % full-through). So the paper's text (triangular over
+3 m) cannot produce Table 2: even at midspan 30 % full-through gives -2.7 %
+against -5.23 %. A uniform loss over 3 m centred 8.0 m from the entry support
+reproduces every full-through entry to 0.03 points and the 10 % part-through
+ones to 0.01; 30 % part-through is 0.11 points larger than the paper (our
+part/full ratio 0.47, the paper's 0.45). A triangular loss over a 6 m base at
+midspan (healthy 3 m from the centre, a possible misreading of "3 m") comes
+close too (-1.51 / -5.04 %) but less well. The default reproduction therefore
+uses ``shape="uniform"``, ``centre_x_m=8.0`` (as ``/work/shared/DESIGN.md``
+states). The two part-through extents give the same f1 change because the
+first mode is symmetric about the deck centre line.
 """
 
 from __future__ import annotations
@@ -139,3 +147,25 @@ def _transverse_mask(extent: str, y_m: np.ndarray, width_m: float) -> np.ndarray
     if extent == "part_through_1":
         return (y_m <= half_m).astype(float)
     return (y_m >= half_m).astype(float)
+
+
+def table2_damages(shape: Shape = "uniform", centre_x_m: float = 8.0) -> dict[tuple[str, float], Damage]:
+    """The six damaged states of Table 2, keyed by ``(extent, loss_fraction)``.
+
+    Parameters
+    ----------
+    shape : {"uniform", "triangular"}
+        Longitudinal shape; the default reproduces Table 2 (see module docstring).
+    centre_x_m : float
+        Centre of the damaged strip, m from the entry support.
+
+    Returns
+    -------
+    dict
+        ``{("full_through", 0.1): Damage(...), ...}`` in Table 2's order.
+    """
+    return {
+        (extent, loss): Damage(loss, extent, centre_x_m=centre_x_m, shape=shape)
+        for loss in (0.1, 0.3)
+        for extent in EXTENTS
+    }
