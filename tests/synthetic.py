@@ -165,7 +165,7 @@ def synthetic_passage(
     speed_m_s : float
         Constant vehicle speed, m/s.
     n_samples : int, optional
-        Record length; default the crossing time (first axle on to last axle off) plus one sample.
+        Record length; default covers the crossing (first axle on to last axle off, inclusive).
         A longer record continues with the free vibration after the truck has left.
     dynamic_fraction : float, optional
         Healthy dynamic amplitude relative to each sensor's static peak.
@@ -179,7 +179,7 @@ def synthetic_passage(
     SyntheticPassage
     """
     if n_samples is None:
-        n_samples = int(math.floor(crossing_duration_s(speed_m_s, axle_spacings_m, span_m) * sampling_rate_hz)) + 1
+        n_samples = math.ceil(crossing_duration_s(speed_m_s, axle_spacings_m, span_m) * sampling_rate_hz) + 1
     time_s = np.arange(n_samples) / sampling_rate_hz
     static = static_strain_microstrain(time_s, speed_m_s, axle_weights_kn, axle_spacings_m, sensors, span_m)
     sensitivity = np.array([GROUP_DAMAGE_SENSITIVITY.get(s.group, 1.0) for s in sensors])

@@ -1,0 +1,164 @@
+"""Equation (10) on small matrices worked by hand, the exclusion rules, and the accumulator helper."""
+
+import math
+
+import numpy as np
+import pytest
+
+from app.analysis.damage_index import (
+    EXCLUSION_REASONS,
+    damage_index,
+    damage_index_from_cells,
+    mean_and_std_from_sums,
+)
+
+NAN = float("nan")
+
+# Two sensors x three bins, min_passages_per_bin = 3, min_dynamic_increment = 0.01.
+#
+#            baseline mean / count        window mean / count
+#   A1  b0   1.10 / 5                      1.12 / 4   used: |1.12 - 1.10| / 0.10 = 0.2
+#   A1  b1   1.20 / 5                      1.14 / 3   used: |1.14 - 1.20| / 0.20 = 0.3
+#   A1  b2   1.005 / 5                     1.30 / 6   baseline_near_one (|0.005| < 0.01)
+#   B1  b0   0.95 / 5                      0.93 / 3   used: |0.93 - 0.95| / |0.95 - 1| = 0.4
+#   B1  b1   0.90 / 2                      0.85 / 3   baseline_thin (2 < 3)
+#   B1  b2   1.25 / 5                      --   / 0   window_missing
+#
+#   A1 = (0.2 + 0.3) / 2 = 0.25 -> 25 %;  B1 = 0.4 -> 40 %;  DI = (0.25 + 0.4) / 2 -> 32.5 %
+#   cells used 3, bins used {0, 1} -> 2, baseline cells passing the baseline rules:
+#   A1 b0, A1 b1, B1 b0, B1 b2 -> 4, coverage 3 / 4 = 0.75.
+BASELINE_MEAN = [[1.10, 1.20, 1.005], [0.95, 0.90, 1.25]]
+BASELINE_COUNT = [[5, 5, 5], [5, 2, 5]]
+WINDOW_MEAN = [[1.12, 1.14, 1.30], [0.93, 0.85, NAN]]
+WINDOW_COUNT = [[4, 3, 6], [3, 3, 0]]
+
+
+def hand_example():
+    return damage_index(
+        WINDOW_MEAN, WINDOW_COUNT, BASELINE_MEAN, BASELINE_COUNT, ["A", "B"], ["A1", "B1"],
+        min_passages_per_bin=3, min_dynamic_increment=0.01,
+    )
+
+
+def test_hand_worked_example():
+    di = hand_example()
+    assert di.di_percent == pytest.approx(32.5, abs=1e-9)
+    assert di.di_by_sensor_percent == pytest.approx({"A1": 25.0, "B1": 40.0}, abs=1e-9)
+    assert di.di_by_group_percent == pytest.approx({"A": 25.0, "B": 40.0}, abs=1e-9)
+    assert (di.n_cells_used, di.n_bins, di.n_sensors_used, di.n_baseline_cells) == (3, 2, 2, 4)
+    assert di.coverage == pytest.approx(0.75)
+    assert di.excluded == {
+        "baseline_missing": 0, "baseline_thin": 1, "baseline_non_finite": 0,
+        "baseline_near_one": 1, "window_missing": 1, "window_thin": 0, "window_non_finite": 0,
+    }
+
+
+def test_result_is_frozen():
+    with pytest.raises(AttributeError):
+        hand_example().di_percent = 0.0  # type: ignore[misc]
+
+
+def test_each_exclusion_rule_and_its_order():
+    # One sensor, bins 0..8; each of bins 0..6 fails exactly the rule named, bin 7 is empty on
+    # both sides (not counted anywhere), bin 8 is used: |1.26 - 1.20| / 0.20 = 0.3 -> DI 30 %.
+    # Baseline cells passing the baseline rules: bins 4, 5, 6, 8 -> coverage 1 / 4.
+    b_mean = [[1.2, 1.2, NAN, 1.005, 1.2, 1.2, 1.2, NAN, 1.2]]
+    b_count = [[0, 2, 5, 5, 5, 5, 5, 0, 5]]
+    w_mean = [[1.3, 1.3, 1.3, 1.3, NAN, 1.3, NAN, NAN, 1.26]]
+    w_count = [[5, 5, 5, 5, 0, 1, 5, 0, 5]]
+    di = damage_index(w_mean, w_count, b_mean, b_count, ["C"], ["C1"], min_passages_per_bin=3)
+    assert di.excluded == {reason: 1 for reason in EXCLUSION_REASONS}
+    assert di.di_percent == pytest.approx(30.0, abs=1e-9)
+    assert di.n_cells_used == 1 and di.n_baseline_cells == 4
+    assert di.coverage == pytest.approx(0.25)
+
+
+def test_thin_baseline_wins_over_a_missing_window():
+    # A cell failing several rules is counted once, under the first in the stated order.
+    di = damage_index([[NAN]], [[0]], [[1.2]], [[1]], ["A"], min_passages_per_bin=3)
+    assert di.excluded["baseline_thin"] == 1 and sum(di.excluded.values()) == 1
+
+
+def test_equal_bins_reduce_to_equation_10_literally():
+    rng = np.random.default_rng(11)
+    n, m = 15, 20
+    b = 1.0 + rng.uniform(0.02, 0.3, (n, m)) * rng.choice([-1, 1], (n, m))
+    w = b + rng.normal(0, 0.02, (n, m))
+    counts = np.full((n, m), 10)
+    groups = ["A"] * 5 + ["B"] * 5 + ["C"] * 5
+    di = damage_index(w, counts, b, counts, groups, min_passages_per_bin=3)
+    # Equation (10) written out with loops.
+    outer = 0.0
+    for i in range(n):
+        inner = 0.0
+        for j in range(m):
+            inner += abs((w[i, j] - b[i, j]) / (b[i, j] - 1.0))
+        outer += inner / m
+    assert di.di_percent == pytest.approx(outer / n * 100.0, rel=1e-12)
+    group_b = sum(sum(abs((w[i, j] - b[i, j]) / (b[i, j] - 1.0)) for j in range(m)) / m for i in range(5, 10)) / 5
+    assert di.di_by_group_percent["B"] == pytest.approx(group_b * 100.0, rel=1e-12)
+    assert di.coverage == 1.0 and di.n_bins == m
+
+
+def test_identical_window_and_baseline_give_zero():
+    b = [[1.1, 1.2], [0.9, 1.3]]
+    di = damage_index(b, [[4, 4], [4, 4]], b, [[4, 4], [4, 4]], ["A", "B"])
+    assert di.di_percent == 0.0
+
+
+def test_nothing_usable_gives_none_and_zero_coverage():
+    di = damage_index([[NAN]], [[0]], [[NAN]], [[0]], ["A"], ["A1"])
+    assert di.di_percent is None
+    assert di.di_by_group_percent == {"A": None}
+    assert di.di_by_sensor_percent == {"A1": None}
+    assert di.coverage == 0.0 and di.n_bins == 0
+    assert sum(di.excluded.values()) == 0
+
+
+def test_group_without_used_cells_is_none_but_present():
+    di = damage_index([[1.3], [1.3]], [[5], [0]], [[1.2], [1.2]], [[5], [5]], ["A", "B"])
+    assert di.di_by_group_percent["A"] == pytest.approx(50.0)
+    assert di.di_by_group_percent["B"] is None
+    assert di.di_percent == pytest.approx(50.0)
+
+
+def test_from_sparse_cells_matches_the_dense_hand_example():
+    codes, bins = ["A1", "B1"], [10, 11, 12]
+    window = {
+        (codes[i], bins[j]): (WINDOW_MEAN[i][j], WINDOW_COUNT[i][j])
+        for i in range(2) for j in range(3) if WINDOW_COUNT[i][j] > 0
+    }
+    baseline = {(codes[i], bins[j]): (BASELINE_MEAN[i][j], BASELINE_COUNT[i][j]) for i in range(2) for j in range(3)}
+    di = damage_index_from_cells(window, baseline, {"A1": "A", "B1": "B"}, min_passages_per_bin=3)
+    assert di == hand_example()
+
+
+def test_from_cells_rejects_unknown_sensors():
+    with pytest.raises(ValueError):
+        damage_index_from_cells({("Z9", 1): (1.2, 5)}, {}, {"A1": "A"})
+
+
+def test_shape_mismatch_is_an_error():
+    with pytest.raises(ValueError):
+        damage_index([[1.1, 1.2]], [[3]], [[1.1, 1.2]], [[3, 3]], ["A"])
+
+
+def test_mean_and_std_from_sums_matches_numpy():
+    rng = np.random.default_rng(5)
+    groups = [rng.normal(1.05, 10 ** rng.uniform(-4, -1), size=rng.integers(2, 2000)) for _ in range(50)]
+    count = np.array([len(g) for g in groups])
+    total = np.array([g.sum() for g in groups])
+    total_sq = np.array([(g**2).sum() for g in groups])
+    mean, std = mean_and_std_from_sums(count, total, total_sq)
+    np.testing.assert_allclose(mean, [g.mean() for g in groups], rtol=1e-12)
+    np.testing.assert_allclose(std, [g.std(ddof=1) for g in groups], rtol=1e-5)
+
+
+def test_mean_and_std_edge_counts():
+    mean, std = mean_and_std_from_sums([0, 1, 3], [0.0, 1.2, 3.3], [0.0, 1.44, 3.63])
+    assert math.isnan(mean[0]) and math.isnan(std[0])
+    assert mean[1] == pytest.approx(1.2) and std[1] == 0.0
+    # three equal values 1.1: rounding may push the variance a hair below zero; clipped to 0
+    assert mean[2] == pytest.approx(1.1) and std[2] == pytest.approx(0.0, abs=1e-7)
+    with pytest.raises(ValueError):
+        mean_and_std_from_sums([-1], [0.0], [0.0])
