@@ -1,7 +1,85 @@
-"""Routes for passages (placeholder until filled in)."""
+"""Routes for passages: ingestion (one or a batch), one passage, a bridge's passages."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Query, Request
+from fastapi.responses import JSONResponse
+from pydantic import AwareDatetime
+
+from app.api.bridges import BridgeId, WriteSessionDep
+from app.api.deps import SessionDep, SettingsDep
+from app.api.schemas.common import Page, decode_cursor, encode_cursor
+from app.api.schemas.json_body import JsonBody
+from app.api.schemas.passages import BatchResult, PassageIn, PassageRead, PassageStatus
+from app.services import ingestion as service
 
 router = APIRouter(tags=["passages"])
+
+PassageId = Annotated[int, Path(ge=1, le=2**63 - 1)]
+MAX_PASSAGE_PAGE = 500
+
+_INGEST_DOC = {
+    "requestBody": {
+        "required": True,
+        "content": {"application/json": {"schema": PassageIn.model_json_schema()}},
+    }
+}
+
+
+@router.post(
+    "/v1/bridges/{bridge_id}/passages",
+    status_code=202,
+    response_model=PassageRead,
+    responses={200: {"model": PassageRead}, 404: {}, 409: {}, 413: {}, 415: {}, 422: {}},
+    openapi_extra=_INGEST_DOC,
+)
+def ingest_passage(bridge_id: BridgeId, body: JsonBody, session: WriteSessionDep, settings: SettingsDep) -> JSONResponse:
+    """Accept one passage: 202 once it and its traces are committed, 200 for a retry."""
+    outcome = service.ingest_passage(session, bridge_id, body, settings)
+    read = service.read_outcome(session, outcome)
+    return JSONResponse(
+        read.model_dump(mode="json"),
+        status_code=202 if outcome.created else 200,
+        headers={"Location": service.passage_location(read.id)},
+    )
+
+
+@router.post(
+    "/v1/bridges/{bridge_id}/passages/batch",
+    response_model=BatchResult,
+    responses={404: {}, 413: {}, 415: {}, 422: {}},
+)
+def ingest_batch(
+    bridge_id: BridgeId, body: JsonBody, session: WriteSessionDep, settings: SettingsDep, request: Request
+) -> BatchResult:
+    """Accept up to ``SHM_MAX_BATCH_ITEMS`` passages; a result per item, in order (207-style)."""
+    results = service.ingest_batch(session, bridge_id, body, settings, request.url.path)
+    return BatchResult(results=results)
+
+
+@router.get("/v1/passages/{passage_id}", response_model=PassageRead, responses={404: {}})
+def get_passage(passage_id: PassageId, session: SessionDep) -> PassageRead:
+    return service.get_passage(session, passage_id)
+
+
+@router.get("/v1/bridges/{bridge_id}/passages", response_model=Page[PassageRead], responses={404: {}})
+def list_passages(
+    bridge_id: BridgeId,
+    session: SessionDep,
+    start: Annotated[AwareDatetime | None, Query(description="measured_at >= start")] = None,
+    end: Annotated[AwareDatetime | None, Query(description="measured_at < end")] = None,
+    status: PassageStatus | None = None,
+    limit: Annotated[int, Query(ge=1, le=MAX_PASSAGE_PAGE)] = 100,
+    cursor: Annotated[str | None, Query(max_length=64)] = None,
+) -> Page[PassageRead]:
+    """A bridge's passages (no traces) by id, filtered on measured_at and status."""
+    rows = service.list_passages(
+        session, bridge_id, start=start, end=end, status=status,
+        after_id=decode_cursor(cursor), limit=limit + 1,
+    )
+    page = rows[:limit]
+    return Page[PassageRead](
+        items=page, next=encode_cursor(page[-1].id) if len(rows) > limit else None
+    )

@@ -1,0 +1,71 @@
+"""Bridge and sensor schemas (``/v1/bridges``)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated
+
+from pydantic import BaseModel, Field, StringConstraints
+
+from app.api.schemas.common import Code, RequestModel
+
+#: Plausible ranges; a value outside is a typo (mm for m, rad/s for Hz), not a bridge.
+MAX_SPAN_M = 5_000.0
+MAX_WIDTH_M = 200.0
+MIN_F1_HZ = 0.1
+MAX_F1_HZ = 100.0
+MIN_WINDOW_S = 60
+MAX_WINDOW_S = 366 * 86_400
+MAX_VELOCITY_BIN_M_S = 10.0
+MAX_SENSORS = 256
+
+BridgeName = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=200)]
+
+
+class SensorIn(RequestModel):
+    """A strain gauge: deck coordinates (x along the span from the entry support, y across)."""
+
+    code: Code
+    x_m: Annotated[float, Field(ge=0.0, le=MAX_SPAN_M, description="Along the span, m.")]
+    y_m: Annotated[float, Field(ge=0.0, le=MAX_WIDTH_M, description="Across the deck, m.")]
+    group: Code = Field(description='Section the gauge belongs to, e.g. "A", "B", "C".')
+
+
+class BridgeCreate(RequestModel):
+    """Body of ``POST /v1/bridges``. Positions are checked against the deck by the service."""
+
+    name: BridgeName
+    span_m: Annotated[float, Field(gt=0.0, le=MAX_SPAN_M)]
+    width_m: Annotated[float, Field(gt=0.0, le=MAX_WIDTH_M)]
+    f1_hz: Annotated[float, Field(ge=MIN_F1_HZ, le=MAX_F1_HZ, description="First natural frequency, Hz.")]
+    window_s: Annotated[int, Field(ge=MIN_WINDOW_S, le=MAX_WINDOW_S)] = 86_400
+    velocity_bin_m_s: Annotated[float, Field(gt=0.0, le=MAX_VELOCITY_BIN_M_S)] = 0.3
+    min_passages_per_bin: Annotated[int, Field(ge=1, le=1_000_000)] | None = Field(
+        default=None, description="Default: SHM_DEFAULT_MIN_PASSAGES_PER_BIN."
+    )
+    min_dynamic_increment: Annotated[float, Field(ge=0.0, le=10.0)] | None = Field(
+        default=None, description="Default: SHM_DEFAULT_MIN_DYNAMIC_INCREMENT."
+    )
+    sensors: Annotated[list[SensorIn], Field(min_length=1, max_length=MAX_SENSORS)]
+
+
+class SensorRead(BaseModel):
+    code: str
+    x_m: float
+    y_m: float
+    group: str
+
+
+class BridgeRead(BaseModel):
+    id: int
+    name: str
+    span_m: float
+    width_m: float
+    f1_hz: float
+    window_s: int
+    velocity_bin_m_s: float
+    min_passages_per_bin: int
+    min_dynamic_increment: float
+    active_baseline_id: int | None
+    created_at: datetime
+    sensors: list[SensorRead]

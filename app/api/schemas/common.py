@@ -1,0 +1,86 @@
+"""Pieces shared by the resource schemas: constrained types, pagination, error conversion."""
+
+from __future__ import annotations
+
+import base64
+import binascii
+from typing import Annotated, Any, Generic, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints, ValidationError
+
+from app.errors import InvalidInput, field_error
+
+#: Sensor codes and group names: short, ASCII, safe in URLs, logs and CSV headers.
+CODE_PATTERN = r"^[A-Za-z0-9_.-]{1,64}$"
+Code = Annotated[str, StringConstraints(pattern=CODE_PATTERN)]
+
+#: At most this many field errors are reported; a trace of 30,000 strings would otherwise
+#: produce a 30,000-entry problem document.
+MAX_REPORTED_ERRORS = 50
+#: Location parts (e.g. an unknown key the client sent) are cut to this many characters.
+MAX_LOC_PART_CHARS = 64
+
+T = TypeVar("T")
+
+
+class RequestModel(BaseModel):
+    """Base of every request body: unknown fields refused, no NaN/Infinity, no coercion of
+    strings to numbers (strict), so that ``"22.4"`` in place of ``22.4`` is an error."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True, frozen=True)
+
+
+class Page(BaseModel, Generic[T]):
+    """One page of a list: ``next`` is the cursor of the following page, null on the last."""
+
+    items: list[T]
+    next: str | None = Field(description="Opaque cursor for the next page; null when this is the last.")
+
+
+def encode_cursor(last_id: int) -> str:
+    """Opaque keyset cursor: the last id of a page, base64url so clients do not build it."""
+    return base64.urlsafe_b64encode(f"id:{last_id}".encode()).decode().rstrip("=")
+
+
+def decode_cursor(cursor: str | None) -> int | None:
+    """The id after which the next page starts; `InvalidInput` for a cursor we did not issue."""
+    if cursor is None:
+        return None
+    try:
+        text = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode()
+        prefix, _, number = text.partition(":")
+        if prefix != "id" or not number.isdigit() or len(number) > 19:
+            raise ValueError(cursor)
+        return int(number)
+    except (ValueError, UnicodeDecodeError, binascii.Error) as exc:
+        raise InvalidInput(
+            "The cursor is not one this service issued.",
+            errors=[field_error(["query", "cursor"], "invalid cursor", "cursor_invalid")],
+        ) from exc
+
+
+def _clip(part: str | int) -> str | int:
+    if isinstance(part, str) and len(part) > MAX_LOC_PART_CHARS:
+        return part[:MAX_LOC_PART_CHARS] + "..."
+    return part
+
+
+def sanitized_errors(exc: ValidationError, prefix: tuple[str | int, ...] = ("body",)) -> list[dict[str, Any]]:
+    """Pydantic errors as problem ``errors`` entries without the input (never echoed back)."""
+    errors = exc.errors(include_url=False, include_input=False, include_context=False)
+    return [
+        field_error([*prefix, *(_clip(part) for part in err["loc"])], err["msg"], err["type"])
+        for err in errors[:MAX_REPORTED_ERRORS]
+    ]
+
+
+def invalid_input(exc: ValidationError, prefix: tuple[str | int, ...] = ("body",)) -> InvalidInput:
+    """An `InvalidInput` problem for a pydantic `ValidationError` (counts all, lists the first 50)."""
+    total = exc.error_count()
+    shown = sanitized_errors(exc, prefix)
+    more = "" if total <= len(shown) else f" (the first {len(shown)} are listed)"
+    return InvalidInput(
+        f"{total} field(s) failed validation{more}; see 'errors'.",
+        errors=shown,
+        error_count=total,
+    )

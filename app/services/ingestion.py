@@ -1,0 +1,334 @@
+"""Ingestion of vendor passages: validate, tell a retry from a conflict, store passage + trace.
+
+The order matters for "nothing stored on bad input": every check runs before the first
+insert, and the passage row and its trace row are inserted in one savepoint, so an item
+either lands whole or not at all. The caller's unit of work commits (before the 202 is sent).
+
+Idempotency: the SHA-256 of a canonical form of the *validated* body (keys sorted, the time in
+UTC, defaults filled in, floats as parsed) is stored with the passage. The same
+``passage_id`` with the same digest is a retry (200, the stored passage); with another digest a
+conflict (409). The unique constraint (bridge_id, vendor_passage_id) is the last guard when two
+copies race: the loser's insert fails, it re-reads the winner and answers as for a retry.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
+from typing import Any
+
+import numpy as np
+import orjson
+from pydantic import ValidationError
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from app.api.schemas.common import MAX_REPORTED_ERRORS, invalid_input
+from app.api.schemas.passages import MAX_FUTURE_S, BatchIn, BatchItemResult, PassageIn, PassageRead
+from app.config import Settings
+from app.db.models import Bridge, Passage, PassageTrace
+from app.db.repositories import passages as repo
+from app.errors import Conflict, InvalidInput, NotFound, ProblemError, field_error, problem_body
+from app.services.bridges import require_bridge
+
+TRACE_DTYPE = np.dtype("<f4")  # float32 little-endian, the storage format of PassageTrace
+
+
+def passage_location(passage_id: int) -> str:
+    return f"/v1/passages/{passage_id}"
+
+
+@dataclass(frozen=True)
+class PreparedPassage:
+    """A validated passage, ready to store.
+
+    Attributes
+    ----------
+    body : PassageIn
+    body_sha256 : str
+        Digest of the canonical body (hex).
+    sensor_codes : tuple of str
+        Codes present, in the bridge's sensor order.
+    missing_sensors : tuple of str
+        Registered codes not sent, in the bridge's order.
+    traces_f32 : bytes
+        float32 little-endian, row-major, shape (len(sensor_codes), n_samples), microstrain.
+    n_samples : int
+    """
+
+    body: PassageIn
+    body_sha256: str
+    sensor_codes: tuple[str, ...]
+    missing_sensors: tuple[str, ...]
+    traces_f32: bytes
+    n_samples: int
+
+
+@dataclass(frozen=True)
+class IngestOutcome:
+    """The stored passage and whether this request created it (202) or found it (200)."""
+
+    passage: Passage
+    created: bool
+
+
+def canonical_digest(body: PassageIn) -> str:
+    """SHA-256 (hex) of the validated body in canonical form: sorted keys, UTC time, defaults."""
+    canonical = {
+        "passage_id": body.passage_id,
+        "measured_at": body.measured_at.astimezone(UTC),
+        "speed_m_s": body.speed_m_s,
+        "axle_weights_kn": body.axle_weights_kn,
+        "axle_spacings_m": body.axle_spacings_m,
+        "sampling_rate_hz": body.sampling_rate_hz,
+        "strain_microstrain": body.strain_microstrain,
+        "temperature_c": body.temperature_c,
+        "lane": body.lane,
+        "multiple_presence": body.multiple_presence,
+    }
+    return hashlib.sha256(orjson.dumps(canonical, option=orjson.OPT_SORT_KEYS)).hexdigest()
+
+
+def cross_field_errors(
+    body: PassageIn, registered_codes: Sequence[str], settings: Settings, now: datetime
+) -> list[dict[str, Any]]:
+    """Errors that need more than one field or the bridge: spacings, time, sensors, lengths."""
+    errors: list[dict[str, Any]] = []
+    n_axles = len(body.axle_weights_kn)
+    if len(body.axle_spacings_m) != n_axles - 1:
+        errors.append(field_error(
+            ["body", "axle_spacings_m"],
+            f"{n_axles} axle weight(s) need {n_axles - 1} spacing(s), got {len(body.axle_spacings_m)}",
+            "axle_count_mismatch",
+        ))
+    if body.measured_at > now + timedelta(seconds=MAX_FUTURE_S):
+        errors.append(field_error(
+            ["body", "measured_at"], f"more than {MAX_FUTURE_S:.0f} s in the future", "in_future"
+        ))
+    errors.extend(_trace_errors(body.strain_microstrain, registered_codes, settings.max_samples_per_trace))
+    return errors
+
+
+def _trace_errors(
+    strain: dict[str, list[float]], registered_codes: Sequence[str], max_samples: int
+) -> list[dict[str, Any]]:
+    loc = ["body", "strain_microstrain"]
+    registered = set(registered_codes)
+    unknown = [code for code in strain if code not in registered]
+    errors = [
+        field_error([*loc, code], "unknown sensor code for this bridge", "unknown_sensor")
+        for code in unknown[:MAX_REPORTED_ERRORS]
+    ]
+    if len(unknown) == len(strain):
+        errors.append(field_error(loc, "no trace of a registered sensor", "no_known_sensor"))
+        return errors
+    lengths = {code: len(series) for code, series in strain.items() if code in registered}
+    usual, _ = Counter(lengths.values()).most_common(1)[0]
+    for code, length in lengths.items():
+        if length == 0:
+            errors.append(field_error([*loc, code], "empty trace", "empty_trace"))
+        elif length > max_samples:
+            errors.append(field_error(
+                [*loc, code], f"{length} samples, over the limit of {max_samples}", "too_many_samples"
+            ))
+        elif length != usual:
+            errors.append(field_error(
+                [*loc, code], f"{length} samples where the other traces have {usual}", "unequal_length"
+            ))
+    return errors
+
+
+def prepare_passage(obj: Any, bridge: Bridge, settings: Settings, now: datetime) -> PreparedPassage:
+    """Validate one passage object against the bridge; `InvalidInput` names every bad field."""
+    if not isinstance(obj, dict):
+        raise InvalidInput(
+            "A passage must be a JSON object.",
+            errors=[field_error(["body"], "expected an object", "object_type")],
+        )
+    try:
+        body = PassageIn.model_validate(obj)
+    except ValidationError as exc:
+        raise invalid_input(exc) from None
+    registered = [sensor.code for sensor in bridge.sensors]
+    errors = cross_field_errors(body, registered, settings, now)
+    if errors:
+        unknown = [e["loc"][-1] for e in errors if e["type"] == "unknown_sensor"]
+        detail = f"{len(errors)} field(s) failed validation; see 'errors'."
+        if unknown:
+            detail += " Unknown sensor code(s): " + ", ".join(map(str, unknown[:20])) + "."
+        raise InvalidInput(detail, errors=errors)
+    present = tuple(code for code in registered if code in body.strain_microstrain)
+    traces = np.array([body.strain_microstrain[code] for code in present], dtype=TRACE_DTYPE)
+    return PreparedPassage(
+        body=body,
+        body_sha256=canonical_digest(body),
+        sensor_codes=present,
+        missing_sensors=tuple(code for code in registered if code not in body.strain_microstrain),
+        traces_f32=traces.tobytes(order="C"),
+        n_samples=int(traces.shape[1]),
+    )
+
+
+def store_passage(session: Session, bridge: Bridge, prepared: PreparedPassage, now: datetime) -> IngestOutcome:
+    """Insert a new passage (status queued) or answer for the one already stored under its id."""
+    body = prepared.body
+    existing = repo.find_by_vendor_id(session, bridge.id, body.passage_id)
+    if existing is not None:
+        return _replay(existing, prepared)
+    passage = Passage(
+        bridge_id=bridge.id,
+        vendor_passage_id=body.passage_id,
+        body_sha256=prepared.body_sha256,
+        measured_at=body.measured_at.astimezone(UTC),
+        received_at=now,
+        speed_m_s=body.speed_m_s,
+        axle_weights_kn=list(body.axle_weights_kn),
+        axle_spacings_m=list(body.axle_spacings_m),
+        sampling_rate_hz=body.sampling_rate_hz,
+        n_samples=prepared.n_samples,
+        missing_sensors=list(prepared.missing_sensors),
+        temperature_c=body.temperature_c,
+        lane=body.lane,
+        multiple_presence=body.multiple_presence,
+        status="queued",
+        attempts=0,
+    )
+    trace = PassageTrace(sensor_codes=list(prepared.sensor_codes), strain_microstrain_f32=prepared.traces_f32)
+    try:
+        with session.begin_nested():
+            repo.add_passage(session, passage, trace)
+    except IntegrityError:
+        # A concurrent copy committed first (unique bridge_id + vendor_passage_id).
+        existing = repo.find_by_vendor_id(session, bridge.id, body.passage_id)
+        if existing is None:
+            raise
+        return _replay(existing, prepared)
+    return IngestOutcome(passage=passage, created=True)
+
+
+def _replay(existing: Passage, prepared: PreparedPassage) -> IngestOutcome:
+    if existing.body_sha256 == prepared.body_sha256:
+        return IngestOutcome(passage=existing, created=False)
+    location = passage_location(existing.id)
+    raise Conflict(
+        f"Passage {existing.vendor_passage_id!r} was already received with a different body "
+        f"(stored as passage {existing.id}, {location}).",
+        errors=[field_error(["body", "passage_id"], "already used with a different body", "passage_conflict")],
+        headers={"Location": location},
+        existing_passage_id=existing.id,
+        existing_location=location,
+    )
+
+
+def ingest_passage(session: Session, bridge_id: int, obj: Any, settings: Settings) -> IngestOutcome:
+    """One passage: 404 unknown bridge, 422 bad input, 409 conflict, else stored or replayed."""
+    bridge = require_bridge(session, bridge_id)
+    now = datetime.now(UTC)
+    return store_passage(session, bridge, prepare_passage(obj, bridge, settings, now), now)
+
+
+def ingest_batch(
+    session: Session, bridge_id: int, obj: Any, settings: Settings, instance: str
+) -> list[BatchItemResult]:
+    """Each item on its own (its own savepoint): one bad item never blocks the others."""
+    bridge = require_bridge(session, bridge_id)
+    if not isinstance(obj, dict):
+        raise InvalidInput(
+            'A batch must be a JSON object {"passages": [...]}.',
+            errors=[field_error(["body"], "expected an object", "object_type")],
+        )
+    try:
+        batch = BatchIn.model_validate(obj)
+    except ValidationError as exc:
+        raise invalid_input(exc) from None
+    if not 1 <= len(batch.passages) <= settings.max_batch_items:
+        raise InvalidInput(
+            f"A batch holds 1 to {settings.max_batch_items} passages, got {len(batch.passages)}.",
+            errors=[field_error(["body", "passages"], f"1 to {settings.max_batch_items} items", "batch_size")],
+            max_batch_items=settings.max_batch_items,
+        )
+    now = datetime.now(UTC)
+    results: list[BatchItemResult] = []
+    passages: list[tuple[int, Passage, bool]] = []
+    for index, item in enumerate(batch.passages):
+        try:
+            outcome = store_passage(session, bridge, prepare_passage(item, bridge, settings, now), now)
+        except ProblemError as exc:
+            results.append(BatchItemResult(index=index, status_code=exc.status, problem=_problem_dict(exc, instance)))
+            continue
+        passages.append((index, outcome.passage, outcome.created))
+        results.append(BatchItemResult(index=index, status_code=202 if outcome.created else 200))
+    dafs = repo.dafs_by_passage(session, [p.id for _, p, created in passages if not created])
+    for index, passage, _ in passages:
+        results[index] = results[index].model_copy(update={"passage": to_read(passage, dafs.get(passage.id))})
+    return results
+
+
+def _problem_dict(exc: ProblemError, instance: str) -> dict[str, Any]:
+    return problem_body(
+        exc.status, exc.slug, exc.title, exc.detail, instance,
+        errors=exc.errors or None, **exc.extensions,
+    )
+
+
+def get_passage(session: Session, passage_id: int) -> PassageRead:
+    passage = repo.get_passage(session, passage_id)
+    if passage is None:
+        raise NotFound(f"No passage with id {passage_id}.")
+    return to_read(passage, repo.dafs_by_passage(session, [passage.id]).get(passage.id))
+
+
+def read_outcome(session: Session, outcome: IngestOutcome) -> PassageRead:
+    """The response body for an ingest: a replay shows the stored state, DAF included."""
+    if outcome.created:
+        return to_read(outcome.passage, None)
+    return get_passage(session, outcome.passage.id)
+
+
+def list_passages(
+    session: Session,
+    bridge_id: int,
+    *,
+    start: datetime | None,
+    end: datetime | None,
+    status: str | None,
+    after_id: int | None,
+    limit: int,
+) -> list[PassageRead]:
+    require_bridge(session, bridge_id)
+    rows = repo.list_passages(
+        session, bridge_id, start=start, end=end, status=status, after_id=after_id, limit=limit
+    )
+    dafs = repo.dafs_by_passage(session, [p.id for p in rows if p.status == "processed"])
+    return [to_read(p, dafs.get(p.id)) for p in rows]
+
+
+def to_read(passage: Passage, daf: dict[str, float | None] | None) -> PassageRead:
+    processed = passage.status == "processed"
+    return PassageRead(
+        id=passage.id,
+        bridge_id=passage.bridge_id,
+        passage_id=passage.vendor_passage_id,
+        status=passage.status,  # type: ignore[arg-type]
+        reason=passage.last_error if passage.status == "rejected" else None,
+        attempts=passage.attempts,
+        measured_at=passage.measured_at,
+        received_at=passage.received_at,
+        speed_m_s=passage.speed_m_s,
+        axle_weights_kn=passage.axle_weights_kn,
+        axle_spacings_m=passage.axle_spacings_m,
+        sampling_rate_hz=passage.sampling_rate_hz,
+        n_samples=passage.n_samples,
+        missing_sensors=passage.missing_sensors,
+        temperature_c=passage.temperature_c,
+        lane=passage.lane,
+        multiple_presence=passage.multiple_presence,
+        vehicle_class=passage.vehicle_class,
+        velocity_bin=passage.velocity_bin,
+        window_start=passage.window_start,
+        processed_at=passage.processed_at,
+        daf=(daf or {}) if processed else None,
+    )
