@@ -87,7 +87,9 @@ class SyntheticPassage:
     axle_spacings_m: tuple[float, ...]
 
 
-def moment_influence_line(x_m: NDArray[np.float64], load_position_m: NDArray[np.float64], span_m: float) -> NDArray[np.float64]:
+def moment_influence_line(
+    x_m: NDArray[np.float64], load_position_m: NDArray[np.float64], span_m: float
+) -> NDArray[np.float64]:
     """Bending moment at `x_m` due to a unit load at `load_position_m`, simply supported beam.
 
     Parameters
@@ -133,7 +135,9 @@ def static_strain_microstrain(
     return strain * lateral[:, np.newaxis]
 
 
-def damped_sinusoid(time_s: NDArray[np.float64], frequency_hz: float, damping_ratio: float, phase_rad: float) -> NDArray[np.float64]:
+def damped_sinusoid(
+    time_s: NDArray[np.float64], frequency_hz: float, damping_ratio: float, phase_rad: float
+) -> NDArray[np.float64]:
     """Unit-amplitude free vibration ``exp(-zeta w t) sin(w_d t + phase)``, shape of `time_s`."""
     omega = 2.0 * math.pi * frequency_hz
     omega_d = omega * math.sqrt(1.0 - damping_ratio**2)

@@ -45,7 +45,10 @@ def test_vectorised_matches_scalar():
     assert velocity_bins(speeds, 0.3).tolist() == [velocity_bin(s, 0.3) for s in speeds]
 
 
-@pytest.mark.parametrize(("speed_m_s", "width_m_s"), [(-0.1, 0.3), (float("nan"), 0.3), (float("inf"), 0.3), (1.0, 0.0), (1.0, -0.3)])
+@pytest.mark.parametrize(
+    ("speed_m_s", "width_m_s"),
+    [(-0.1, 0.3), (float("nan"), 0.3), (float("inf"), 0.3), (1.0, 0.0), (1.0, -0.3)],
+)
 def test_rejects_bad_inputs(speed_m_s, width_m_s):
     with pytest.raises(ValueError):
         velocity_bin(speed_m_s, width_m_s)

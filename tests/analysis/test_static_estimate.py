@@ -33,7 +33,10 @@ def test_filter_span_is_nearest_odd(rate_hz, f1_hz, expected):
     assert filter_span_samples(rate_hz, f1_hz) == expected
 
 
-@pytest.mark.parametrize(("rate_hz", "f1_hz"), [(0.0, 4.0), (1000.0, 0.0), (-1.0, 4.0), (float("nan"), 4.0), (1000.0, float("inf"))])
+@pytest.mark.parametrize(
+    ("rate_hz", "f1_hz"),
+    [(0.0, 4.0), (1000.0, 0.0), (-1.0, 4.0), (float("nan"), 4.0), (1000.0, float("inf"))],
+)
 def test_filter_span_rejects_bad_inputs(rate_hz, f1_hz):
     with pytest.raises(ValueError):
         filter_span_samples(rate_hz, f1_hz)
