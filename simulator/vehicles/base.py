@@ -85,15 +85,41 @@ class VehicleResponse:
 
 @dataclass(frozen=True)
 class _DiscreteSystem:
-    """Newmark recurrence of one vehicle at one time step, diagonalised."""
+    """Newmark recurrence of one vehicle at one time step, diagonalised.
+
+    Only one eigenvalue of every complex-conjugate pair is kept (the input is real, so the
+    partner's eigen-coordinate is the complex conjugate); ``weight`` is 2 for those and 1 for
+    real eigenvalues, so that ``state = Re(V (weight q))``.
+    """
 
     A: NDArray[np.float64]
     B0: NDArray[np.float64]
     B1: NDArray[np.float64]
-    eigenvalues: NDArray[np.complex128]
-    V: NDArray[np.complex128]
-    W: NDArray[np.complex128]  # V^-1
+    eigenvalues: NDArray[np.complex128]    # (m,) kept half
+    V: NDArray[np.complex128]              # (2 n_dof, m) eigenvectors, columns scaled by weight
+    drive01: NDArray[np.float64]           # (4m, 2 n_wheels): [Re; Im] of W B0, then of W B1
+    readout_ri: NDArray[np.float64]        # (n_wheels, 2m): tyre-deflection force of [Re q; Im q]
+    W: NDArray[np.complex128]              # (m, 2 n_dof) rows of V^-1 for the kept eigenvalues
     well_conditioned: bool
+
+
+def _matmul_single_thread(A: NDArray[np.float64], X: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``A @ X`` in column blocks small enough for OpenBLAS to stay on one thread.
+
+    Why: OpenBLAS threads every GEMM above M*N*K = 262144; on a machine whose cores are busy
+    with other processes, a threaded (30 x 20) @ (20 x 7000) product takes 5-15 ms instead of
+    0.3 ms. Blocks of at most ~2e5 multiply-adds are never threaded.
+    """
+    rows, inner = A.shape
+    block = max(16, 200_000 // max(1, rows * inner))
+    n_cols = X.shape[1]
+    if n_cols <= block:
+        return A @ X
+    out = np.empty((rows, n_cols), dtype=np.result_type(A, X))
+    for start in range(0, n_cols, block):
+        stop = min(start + block, n_cols)
+        np.matmul(A, X[:, start:stop], out=out[:, start:stop])
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -278,25 +304,27 @@ class Vehicle:
         if not system.well_conditioned:
             return self.response_reference(contact_elevation_m, dt_s, x0, v0)
         u = np.vstack([z, zdot])  # (2 n_wheels, n_steps)
-        q = np.empty((2 * self.n_dof, n_steps), dtype=complex)
+        m = system.eigenvalues.size
+        q = np.empty((m, n_steps), dtype=complex)
         q[:, 0] = system.W @ np.concatenate([x0, v0])
         if n_steps > 1:
-            drive = system.W @ (system.B0 @ u[:, :-1] + system.B1 @ u[:, 1:])
+            # Real matrix products ([Re; Im] stacked) are several times faster than complex ones.
+            both = _matmul_single_thread(system.drive01, u)
+            drive_ri = both[: 2 * m, :-1] + both[2 * m:, 1:]
+            drive = drive_ri[:m] + 1j * drive_ri[m:]
+            # One compiled first-order recursion per eigen-coordinate (m = n_dof for a truck):
+            # faster here than any vectorised blocked scan we tried (1.4 ms against 4.7 ms).
             for i, lam in enumerate(system.eigenvalues):
-                q[i, 1:], _ = scipy.signal.lfilter(
-                    [1.0], [1.0, -lam], drive[i], zi=[lam * q[i, 0]])
-        # Output map: tyre deflection terms read the wheel's DOF displacement and velocity.
+                q[i, 1:], _ = scipy.signal.lfilter([1.0], [1.0, -lam], drive[i],
+                                                   zi=[lam * q[i, 0]])
         has_dof = self.wheel_dof >= 0
-        readout = np.zeros((self.n_wheels, 2 * self.n_dof))
-        rows = np.flatnonzero(has_dof)
-        readout[rows, self.wheel_dof[rows]] = self.tyre_stiffness_n_m[rows]
-        readout[rows, self.n_dof + self.wheel_dof[rows]] = self.tyre_damping_ns_m[rows]
-        forces = (self.static_wheel_load_n[:, None]
-                  + self.tyre_stiffness_n_m[:, None] * z * has_dof[:, None]
-                  + self.tyre_damping_ns_m[:, None] * zdot * has_dof[:, None]
-                  - ((readout @ system.V) @ q).real)
+        tyre = (self.static_wheel_load_n[:, None]
+                + (self.tyre_stiffness_n_m * has_dof)[:, None] * z
+                + (self.tyre_damping_ns_m * has_dof)[:, None] * zdot)
+        q_ri = np.vstack([q.real, q.imag])
+        forces = tyre - _matmul_single_thread(system.readout_ri, q_ri)
         if include_states:
-            states = (system.V @ q).real
+            states = _matmul_single_thread(np.hstack([system.V.real, -system.V.imag]), q_ri)
             return VehicleResponse(states[: self.n_dof], states[self.n_dof:], forces)
         empty = np.zeros((self.n_dof, 0))
         return VehicleResponse(empty, empty, forces)
@@ -411,8 +439,24 @@ class Vehicle:
         eigenvalues, V = np.linalg.eig(A)
         cond = np.linalg.cond(V)
         W = np.linalg.inv(V) if np.isfinite(cond) else np.full_like(V, np.nan)
-        system = _DiscreteSystem(A, B0, B1, eigenvalues, V, W,
-                                 well_conditioned=bool(cond < _MAX_EIGVEC_COND))
+        keep = eigenvalues.imag >= 0.0
+        if np.count_nonzero(eigenvalues.imag > 0.0) != np.count_nonzero(eigenvalues.imag < 0.0):
+            raise RuntimeError("eigenvalues of a real matrix must come in conjugate pairs")
+        weight = np.where(eigenvalues[keep].imag > 0.0, 2.0, 1.0)
+        W_kept = W[keep]
+        drive0, drive1 = W_kept @ B0, W_kept @ B1
+        V_kept = V[:, keep] * weight
+        # Tyre-deflection force of every wheel: kt y_dof + ct y_dof' read from the state.
+        readout = np.zeros((self.n_wheels, 2 * n))
+        rows = np.flatnonzero(self.wheel_dof >= 0)
+        readout[rows, self.wheel_dof[rows]] = self.tyre_stiffness_n_m[rows]
+        readout[rows, n + self.wheel_dof[rows]] = self.tyre_damping_ns_m[rows]
+        out = readout @ V_kept
+        system = _DiscreteSystem(
+            A, B0, B1, eigenvalues[keep], V_kept,
+            np.vstack([drive0.real, drive0.imag, drive1.real, drive1.imag]),
+            np.hstack([out.real, -out.imag]), W_kept,
+            well_conditioned=bool(cond < _MAX_EIGVEC_COND))
         self._cache[key] = system
         return system
 
