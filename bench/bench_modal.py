@@ -52,7 +52,8 @@ def main(repeats: int = 5) -> None:
         plain = scipy.sparse.linalg.eigsh(
             deck.K, k=N_MODES, M=deck.M, which="SM", maxiter=PLAIN_MAXITER, return_eigenvectors=False
         )
-        plain_s, plain_note = time.perf_counter() - start, f"f30 = {np.sqrt(np.max(plain)) / (2 * np.pi):.3f} Hz"
+        plain_s = time.perf_counter() - start
+        plain_note = f"f30 = {np.sqrt(np.max(plain)) / (2 * np.pi):.3f} Hz"
     except scipy.sparse.linalg.ArpackNoConvergence:
         plain_s, plain_note = time.perf_counter() - start, f"no convergence in {PLAIN_MAXITER} iterations"
 

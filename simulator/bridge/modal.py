@@ -77,8 +77,11 @@ def modal_basis(
     peak = shapes[np.argmax(np.abs(shapes), axis=0), np.arange(n_modes)]
     shapes = shapes * np.sign(peak)
     omegas = np.sqrt(eigenvalues)
-    return ModalBasis(
-        frequencies_hz=omegas / (2.0 * np.pi),
-        shapes=shapes,
-        damping_ratios=rayleigh_damping_ratios(omegas, rayleigh_alpha, rayleigh_beta),
+    arrays = (
+        omegas / (2.0 * np.pi),
+        np.ascontiguousarray(shapes),
+        rayleigh_damping_ratios(omegas, rayleigh_alpha, rayleigh_beta),
     )
+    for array in arrays:
+        array.setflags(write=False)  # a frozen result may be shared (cached) safely
+    return ModalBasis(frequencies_hz=arrays[0], shapes=arrays[1], damping_ratios=arrays[2])

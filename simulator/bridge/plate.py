@@ -47,7 +47,7 @@ for the bicubic products. Damage scales ``D`` per Gauss point (see
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
@@ -231,6 +231,7 @@ class PlateModel:
         self.n_dof = int(free.sum())
         self.element_dofs = self._element_dofs()
         self.K, self.M = self._assemble()
+        self._modes_cache: dict[int, ModalBasis] = {}
 
     # ------------------------------------------------------------------ mesh
     def _fixed_dofs(self) -> np.ndarray:
@@ -393,8 +394,16 @@ class PlateModel:
         )
 
     def modes(self, n_modes: int) -> ModalBasis:
-        """Lowest ``n_modes`` modes (shift-invert Lanczos), mass-normalised."""
-        return modal_basis(self.K, self.M, n_modes, self.rayleigh_alpha, self.rayleigh_beta)
+        """Lowest ``n_modes`` modes (shift-invert Lanczos), mass-normalised.
+
+        Cached per ``n_modes``: the basis is immutable (read-only arrays), and
+        sweeps ask the same deck for its modes many times.
+        """
+        if n_modes not in self._modes_cache:
+            self._modes_cache[n_modes] = modal_basis(
+                self.K, self.M, n_modes, self.rayleigh_alpha, self.rayleigh_beta
+            )
+        return self._modes_cache[n_modes]
 
     @cached_property
     def _stiffness_lu(self) -> scipy.sparse.linalg.SuperLU:

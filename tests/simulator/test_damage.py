@@ -42,7 +42,10 @@ def test_paper_table_in_the_test_matches_the_shared_csv() -> None:
         pytest.skip("paper CSV not available")
     with TABLE2_CSV.open() as handle:
         rows = {
-            (r["bridge_state"], int(r["stiffness_loss_percent"]) / 100): (float(r["f1_hz"]), float(r["relative_change_percent"]))
+            (r["bridge_state"], int(r["stiffness_loss_percent"]) / 100): (
+                float(r["f1_hz"]),
+                float(r["relative_change_percent"]),
+            )
             for r in csv.DictReader(handle)
             if r["bridge_state"] != "healthy"
         }
@@ -115,7 +118,8 @@ def test_damage_position_mirrors_about_midspan() -> None:
 
 def test_part_through_halves_give_the_same_first_frequency() -> None:
     # The first mode is symmetric about the deck centre line y = 4.5 m.
-    assert _f1_hz(Damage(0.3, "part_through_1")) == pytest.approx(_f1_hz(Damage(0.3, "part_through_2")), rel=1e-10)
+    loaded_half_hz = _f1_hz(Damage(0.3, "part_through_1"))
+    assert loaded_half_hz == pytest.approx(_f1_hz(Damage(0.3, "part_through_2")), rel=1e-10)
 
 
 def test_no_triangular_loss_position_reaches_table2_full_through(healthy_f1_hz: float) -> None:
@@ -123,7 +127,10 @@ def test_no_triangular_loss_position_reaches_table2_full_through(healthy_f1_hz: 
     # Scan the centre over the span (symmetric, so one half); midspan is the worst
     # case and still loses under 3 %.
     centres_m = np.arange(2.0, 10.01, 2.0)
-    changes = [100.0 * (_f1_hz(Damage(0.3, centre_x_m=c, shape="triangular")) / healthy_f1_hz - 1.0) for c in centres_m]
+    changes = [
+        100.0 * (_f1_hz(Damage(0.3, centre_x_m=c, shape="triangular")) / healthy_f1_hz - 1.0)
+        for c in centres_m
+    ]
     assert np.argmin(changes) == len(centres_m) - 1  # midspan is the largest drop
     assert min(changes) > -3.0
     assert min(changes) - PAPER_TABLE2[("full_through", 0.3)][1] > 2.0

@@ -66,4 +66,12 @@ def test_bad_mode_counts_and_unsupported_structures_are_refused() -> None:
     with pytest.raises(ValueError):
         modal_basis(K + 1e3 * M, M, 2)
     with pytest.raises((ValueError, RuntimeError)):
-        modal_basis(scipy.sparse.csr_matrix(np.diag([0.0, 0.0, 1.0])), scipy.sparse.identity(3, format="csr"), 1)
+        singular = scipy.sparse.csr_matrix(np.diag([0.0, 0.0, 1.0]))
+        modal_basis(singular, scipy.sparse.identity(3, format="csr"), 1)
+
+
+def test_modes_are_cached_and_read_only(coarse_deck: PlateModel) -> None:
+    basis = coarse_deck.modes(4)
+    assert coarse_deck.modes(4) is basis
+    with pytest.raises(ValueError):
+        basis.shapes[0, 0] = 1.0

@@ -149,7 +149,8 @@ def test_displacement_rows_interpolate_a_cubic_field_through_the_assembly(deck: 
     assert np.all(nodal[deck.fixed_dofs] == 0.0)
     rng = np.random.default_rng(7)
     px, py = rng.uniform(0.0, length_m, 500), rng.uniform(0.0, deck.width_m, 500)
-    np.testing.assert_allclose(deck.displacement_rows(px, py) @ u, px * (length_m - px) * (1 + py + py**2), rtol=1e-12)
+    expected_m = px * (length_m - px) * (1 + py + py**2)
+    np.testing.assert_allclose(deck.displacement_rows(px, py) @ u, expected_m, rtol=1e-12)
     # strain = -c w,xx = -0.5 * (-2)(1 + y + y^2)
     np.testing.assert_allclose(deck.strain_rows(px, py) @ u, 1 + py + py**2, rtol=1e-10)
 
