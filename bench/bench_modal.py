@@ -3,7 +3,7 @@
 Prints the median of several runs of
 
 - assembly of ``K`` and ``M`` (``PlateModel()``),
-- the first 30 modes by shift-invert Lanczos (``PlateModel.modes(30)``), the method used,
+- the first 30 modes by shift-invert Lanczos (``modal_basis``, what ``PlateModel.modes`` runs),
 - baselines on the same matrices: a dense ``scipy.linalg.eigh`` of the 30 lowest
   eigenpairs, and ``eigsh`` without shift-invert (``which="SM"``, run once, capped at
   ``PLAIN_MAXITER`` iterations: with 2000 it ran 95 s and still had not converged),
@@ -23,6 +23,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse.linalg
 
+from simulator.bridge.modal import modal_basis
 from simulator.bridge.plate import PlateModel
 
 N_MODES = 30
@@ -41,7 +42,10 @@ def _median_s(action: Callable[[], object], repeats: int) -> tuple[float, object
 
 def main(repeats: int = 5) -> None:
     assembly_s, deck = _median_s(PlateModel, repeats)
-    modal_s, basis = _median_s(lambda: deck.modes(N_MODES), repeats)
+    # modal_basis directly: PlateModel.modes caches, which would time a dict look-up.
+    modal_s, basis = _median_s(
+        lambda: modal_basis(deck.K, deck.M, N_MODES, deck.rayleigh_alpha, deck.rayleigh_beta), repeats
+    )
     K, M = deck.K.toarray(), deck.M.toarray()
     dense_s, dense = _median_s(
         lambda: scipy.linalg.eigh(K, M, eigvals_only=True, subset_by_index=[0, N_MODES - 1]),
