@@ -1,0 +1,172 @@
+"""Ingestion of single passages: 202 after commit, stored bytes, retries, conflicts."""
+
+from __future__ import annotations
+
+import asyncio
+from datetime import timedelta
+
+import numpy as np
+from fastapi.testclient import TestClient
+from sqlalchemy import create_engine, select
+
+from app.db.models import Passage, PassageTrace
+from tests.api.helpers import MEASURED_AT, at, count_rows, stored_trace
+from tests.synthetic import SENSORS, passage_body
+
+
+def post(client: TestClient, bridge: dict, body: dict):
+    return client.post(f"/v1/bridges/{bridge['id']}/passages", json=body)
+
+
+def test_accepted_passage_is_202_queued_and_its_floats_are_stored_as_float32(
+    client: TestClient, bridge: dict, database_url: str
+) -> None:
+    body = passage_body("truck-1", MEASURED_AT, 22.4, decimals=6, noise_microstrain=0.5, seed=3)
+    response = post(client, bridge, body)
+    assert response.status_code == 202, response.text
+    accepted = response.json()
+    assert response.headers["location"] == f"/v1/passages/{accepted['id']}"
+    assert accepted["status"] == "queued"
+    assert accepted["attempts"] == 0
+    assert accepted["passage_id"] == "truck-1"
+    assert accepted["missing_sensors"] == []
+    assert accepted["daf"] is None
+    n_samples = len(body["strain_microstrain"]["A1"])
+    assert accepted["n_samples"] == n_samples
+
+    codes, raw = stored_trace(database_url, accepted["id"])
+    assert codes == [s.code for s in SENSORS]
+    stored = np.frombuffer(raw, dtype="<f4").reshape(len(codes), n_samples)
+    sent = np.array([body["strain_microstrain"][c] for c in codes], dtype=np.float32)
+    np.testing.assert_array_equal(stored, sent)
+
+
+def test_missing_sensor_is_recorded_and_trace_rows_follow_bridge_order(
+    client: TestClient, bridge: dict, database_url: str
+) -> None:
+    body = passage_body("truck-2", MEASURED_AT, 20.0, omit_sensors=("A3", "C5"))
+    # The vendor may send codes in any order: storage follows the bridge's order.
+    body["strain_microstrain"] = dict(reversed(list(body["strain_microstrain"].items())))
+    response = post(client, bridge, body)
+    assert response.status_code == 202
+    assert response.json()["missing_sensors"] == ["A3", "C5"]
+    codes, raw = stored_trace(database_url, response.json()["id"])
+    assert codes == [s.code for s in SENSORS if s.code not in ("A3", "C5")]
+    stored = np.frombuffer(raw, dtype="<f4").reshape(13, -1)
+    np.testing.assert_array_equal(stored[codes.index("B1")], np.float32(body["strain_microstrain"]["B1"]))
+
+
+def test_measured_at_with_offset_is_stored_in_utc(client: TestClient, bridge: dict) -> None:
+    body = passage_body("truck-3", "2026-12-01T09:15:02.120+01:00", 20.0)
+    response = post(client, bridge, body)
+    assert response.status_code == 202
+    assert response.json()["measured_at"] == "2026-12-01T08:15:02.120000Z"
+
+
+def test_retry_with_same_body_is_200_same_passage_and_stores_nothing_twice(
+    client: TestClient, bridge: dict, database_url: str
+) -> None:
+    body = passage_body("truck-4", MEASURED_AT, 21.0)
+    first = post(client, bridge, body)
+    # Equal after validation: the same instant in another zone, defaults spelt out.
+    retry_body = body | {"measured_at": "2026-12-01T03:15:02.120-05:00", "multiple_presence": False}
+    retry = post(client, bridge, retry_body)
+    assert (first.status_code, retry.status_code) == (202, 200)
+    assert retry.json()["id"] == first.json()["id"]
+    assert retry.headers["location"] == first.headers["location"]
+    assert count_rows(database_url) == (1, 1)
+
+
+def test_same_passage_id_with_other_body_is_409_naming_the_existing(
+    client: TestClient, bridge: dict, database_url: str
+) -> None:
+    body = passage_body("truck-5", MEASURED_AT, 21.0)
+    first = post(client, bridge, body).json()
+    changed = passage_body("truck-5", MEASURED_AT, 21.0)
+    changed["strain_microstrain"]["B3"][100] += 0.001
+    response = post(client, bridge, changed)
+    assert response.status_code == 409
+    problem = response.json()
+    assert problem["existing_passage_id"] == first["id"]
+    assert problem["existing_location"] == f"/v1/passages/{first['id']}"
+    assert response.headers["location"] == f"/v1/passages/{first['id']}"
+    assert count_rows(database_url) == (1, 1)
+
+
+def test_same_passage_id_on_another_bridge_is_a_new_passage(client: TestClient, bridge: dict) -> None:
+    from tests.synthetic import bridge_body
+
+    other = client.post("/v1/bridges", json=bridge_body("other bridge")).json()
+    body = passage_body("truck-6", MEASURED_AT, 21.0)
+    assert post(client, bridge, body).status_code == 202
+    assert post(client, other, body).status_code == 202
+
+
+def test_get_queued_passage(client: TestClient, bridge: dict) -> None:
+    body = passage_body("truck-7", MEASURED_AT, 18.5, temperature_c=-3.5, lane=2)
+    body["multiple_presence"] = True
+    location = post(client, bridge, body).headers["location"]
+    shown = client.get(location)
+    assert shown.status_code == 200
+    passage = shown.json()
+    assert passage["status"] == "queued"
+    assert passage["reason"] is None
+    assert passage["speed_m_s"] == 18.5
+    assert passage["axle_weights_kn"] == body["axle_weights_kn"]
+    assert passage["temperature_c"] == -3.5 and passage["lane"] == 2
+    assert passage["multiple_presence"] is True
+    assert passage["vehicle_class"] is None and passage["velocity_bin"] is None and passage["daf"] is None
+    assert client.get("/v1/passages/123456").status_code == 404
+
+
+def test_processed_passage_shows_daf_per_sensor_code(client: TestClient, bridge: dict, database_url: str) -> None:
+    """The worker's result, written here directly, is what GET shows."""
+    from sqlalchemy.orm import Session
+
+    from app.db.models import PassageDaf, Sensor
+
+    passage_id = post(client, bridge, passage_body("truck-8", MEASURED_AT, 20.0)).json()["id"]
+    engine = create_engine(database_url)
+    with Session(engine) as session, session.begin():
+        passage = session.get(Passage, passage_id)
+        passage.status, passage.vehicle_class, passage.velocity_bin = "processed", "1+1+3", 66
+        passage.window_start = MEASURED_AT.replace(hour=0, minute=0, second=0, microsecond=0)
+        sensors = session.scalars(select(Sensor).order_by(Sensor.position)).all()
+        for k, sensor in enumerate(sensors):
+            session.add(PassageDaf(passage_id=passage_id, sensor_id=sensor.id, daf=None if k == 0 else 1.0 + k / 64))
+    engine.dispose()
+    shown = client.get(f"/v1/passages/{passage_id}").json()
+    assert shown["status"] == "processed"
+    assert shown["vehicle_class"] == "1+1+3" and shown["velocity_bin"] == 66
+    assert shown["window_start"] == "2026-12-01T00:00:00Z"
+    assert list(shown["daf"]) == [s.code for s in SENSORS]
+    assert shown["daf"]["A1"] is None and shown["daf"]["A2"] == 1.015625 and shown["daf"]["C5"] == 1.21875
+
+
+def test_202_is_sent_only_after_the_commit(client: TestClient, bridge: dict, database_url: str) -> None:
+    """At the moment the response starts, a new connection already sees passage and trace."""
+    seen_at_response_start: list[tuple[int, int]] = []
+    inner = client.app
+
+    async def probing_app(scope, receive, send):  # type: ignore[no-untyped-def]
+        async def probing_send(message):  # type: ignore[no-untyped-def]
+            if message["type"] == "http.response.start" and message["status"] == 202:
+                seen_at_response_start.append(await asyncio.to_thread(count_rows, database_url))
+            await send(message)
+
+        await inner(scope, receive, probing_send)
+
+    with TestClient(probing_app) as probing_client:
+        response = probing_client.post(
+            f"/v1/bridges/{bridge['id']}/passages", json=passage_body("truck-9", MEASURED_AT, 20.0)
+        )
+    assert response.status_code == 202
+    assert seen_at_response_start == [(1, 1)]
+
+
+def test_passages_in_the_near_future_are_accepted(client: TestClient, bridge: dict) -> None:
+    from datetime import UTC, datetime
+
+    soon = datetime.now(UTC) + timedelta(seconds=60)
+    assert post(client, bridge, passage_body("truck-10", soon, 20.0)).status_code == 202
+    assert post(client, bridge, passage_body("truck-11", at(-86400 * 365), 20.0)).status_code == 202
