@@ -53,11 +53,13 @@ from simulator.sensors import Sensor, sensor_coordinates
 DEFAULT_DT_S = 0.001
 DEFAULT_APPROACH_M = 100.0
 DEFAULT_LANE_CENTRE_Y_M = 2.25
-DEFAULT_N_MODES = 30
+DEFAULT_N_MODES = 10
 """Default number of bridge modes. For the paper plate this is every mode below
-about 60 Hz; with the static correction the strain at the gauges then matches
-the direct solution within a fraction of a percent of the peak
-(``tests/simulator/test_vbi_modal_vs_direct.py``)."""
+86 Hz (20 f1, 7 times the highest axle-hop frequency of the truck). With the
+static correction the gauge strains of a paper crossing at 20 m/s then match
+the direct full-DOF solution within 0.2 % of the peak; 5 modes (below 40 Hz)
+give 0.17 %, 40 modes 0.15 %, and without the correction even 60 modes are 4 %
+off (``tests/simulator/test_vbi_modal_vs_direct.py``)."""
 CONVERGENCE_TOLERANCE = 0.02
 CONVERGENCE_FLOOR_M = 1e-7
 MAX_ITERATIONS = 25
