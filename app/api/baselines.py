@@ -1,7 +1,110 @@
-"""Routes for baselines (placeholder until filled in)."""
+"""Routes for baselines: build one from a healthy period, list, show, activate."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
 
-router = APIRouter(tags=["baselines"])
+from fastapi import APIRouter, Path, Query
+from fastapi.responses import JSONResponse
+from pydantic import ValidationError
+from sqlalchemy import select
+
+from app.api.bridges import BridgeId, WriteSessionDep
+from app.api.deps import SessionDep, SettingsDep
+from app.api.schemas.baselines import BaselineCreate, BaselineDetail, BaselineRead
+from app.api.schemas.common import Page, decode_cursor, encode_cursor, invalid_input
+from app.api.schemas.json_body import JsonBody
+from app.db.models import Baseline
+from app.errors import Conflict, InvalidInput, field_error
+from app.services import views
+from app.services.baselines import activate_baseline, create_baseline
+from app.services.bridges import require_bridge
+from app.worker.loop import utc_now
+
+router = APIRouter(prefix="/v1/bridges/{bridge_id}/baselines", tags=["baselines"])
+
+BaselineId = Annotated[int, Path(ge=1, le=2**31 - 1)]
+
+
+def _location(bridge_id: int, baseline_id: int) -> str:
+    return f"/v1/bridges/{bridge_id}/baselines/{baseline_id}"
+
+
+def _validated(body: object) -> BaselineCreate:
+    if not isinstance(body, dict):
+        raise InvalidInput("A baseline must be a JSON object.",
+                           errors=[field_error(["body"], "expected an object", "object_type")])
+    try:
+        return BaselineCreate.model_validate(body)
+    except ValidationError as exc:
+        raise invalid_input(exc) from None
+
+
+@router.post("", status_code=201, response_model=BaselineRead, responses={200: {}, 404: {}, 409: {}, 422: {}})
+def post_baseline(
+    bridge_id: BridgeId, body: JsonBody, session: WriteSessionDep, settings: SettingsDep
+) -> JSONResponse:
+    """Build a baseline (201). The same request again answers 200 with the same baseline."""
+    request = _validated(body)
+    bridge = require_bridge(session, bridge_id)
+    existing = session.scalar(
+        select(Baseline).where(Baseline.bridge_id == bridge_id, Baseline.name == request.name)
+    )
+    if existing is not None:
+        same = (existing.period_start == request.start and existing.period_end == request.end
+                and request.vehicle_class in (None, existing.vehicle_class))
+        if not same:
+            raise Conflict(
+                f"Bridge {bridge_id} already has a different baseline named {request.name!r}.",
+                existing_id=existing.id, existing=_location(bridge_id, existing.id),
+            )
+        if request.activate and bridge.active_baseline_id != existing.id:
+            activate_baseline(session, bridge, existing, utc_now())
+        read = views.baseline_read(session, bridge, existing)
+        return JSONResponse(read.model_dump(mode="json"), status_code=200,
+                            headers={"Location": _location(bridge_id, existing.id)})
+    baseline = create_baseline(
+        session, bridge, name=request.name, start=request.start, end=request.end,
+        vehicle_class=request.vehicle_class, activate=request.activate,
+        include_multiple_presence=settings.include_multiple_presence, now=utc_now(),
+    )
+    read = views.baseline_read(session, bridge, baseline)
+    return JSONResponse(read.model_dump(mode="json"), status_code=201,
+                        headers={"Location": _location(bridge_id, baseline.id)})
+
+
+@router.get("", response_model=Page[BaselineRead], responses={404: {}})
+def list_baselines(
+    bridge_id: BridgeId,
+    session: SessionDep,
+    limit: Annotated[int, Query(ge=1, le=200)] = 50,
+    cursor: Annotated[str | None, Query(max_length=64)] = None,
+) -> Page[BaselineRead]:
+    bridge = require_bridge(session, bridge_id)
+    after = decode_cursor(cursor)
+    stmt = select(Baseline).where(Baseline.bridge_id == bridge_id).order_by(Baseline.id).limit(limit + 1)
+    if after is not None:
+        stmt = stmt.where(Baseline.id > after)
+    rows = list(session.scalars(stmt))
+    page = rows[:limit]
+    return Page[BaselineRead](
+        items=[views.baseline_read(session, bridge, b) for b in page],
+        next=encode_cursor(page[-1].id) if len(rows) > limit else None,
+    )
+
+
+@router.get("/{baseline_id}", response_model=BaselineDetail, responses={404: {}})
+def get_baseline(bridge_id: BridgeId, baseline_id: BaselineId, session: SessionDep) -> BaselineDetail:
+    """A baseline with its bins: mean, count and standard deviation of DAF per sensor and bin."""
+    bridge = require_bridge(session, bridge_id)
+    return views.baseline_detail(session, bridge, views.require_baseline(session, bridge_id, baseline_id))
+
+
+@router.post("/{baseline_id}/activate", response_model=BaselineRead, responses={404: {}})
+def activate(bridge_id: BridgeId, baseline_id: BaselineId, session: WriteSessionDep) -> BaselineRead:
+    """Make this the active baseline; every stored window's DI is recomputed against it."""
+    bridge = require_bridge(session, bridge_id)
+    baseline = views.require_baseline(session, bridge_id, baseline_id)
+    if bridge.active_baseline_id != baseline.id:
+        activate_baseline(session, bridge, baseline, utc_now())
+    return views.baseline_read(session, bridge, baseline)

@@ -114,11 +114,15 @@ def windows_of(
 
 
 def windows_between(
-    session: Session, bridge_id: int, start: datetime | None, end: datetime | None, limit: int
+    session: Session, bridge_id: int, start: datetime | None, end: datetime | None, limit: int,
+    *, from_start: bool = False,
 ) -> list[DamageWindow]:
+    """Windows overlapping [start, end) by start; with ``from_start``, those starting at or after ``start``."""
     stmt = select(DamageWindow).where(DamageWindow.bridge_id == bridge_id)
     if start is not None:
-        stmt = stmt.where(DamageWindow.window_end > start)
+        stmt = stmt.where(
+            DamageWindow.window_start >= start if from_start else DamageWindow.window_end > start
+        )
     if end is not None:
         stmt = stmt.where(DamageWindow.window_start < end)
     return list(session.scalars(stmt.order_by(DamageWindow.window_start).limit(limit)))

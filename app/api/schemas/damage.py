@@ -1,0 +1,59 @@
+"""Damage-index and DAF-pattern schemas."""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from pydantic import BaseModel, Field
+
+
+class BaselineRef(BaseModel):
+    id: int
+    name: str
+    vehicle_class: str
+
+
+class WindowRead(BaseModel):
+    window_start: datetime
+    window_end: datetime
+    di_percent: float | None = Field(description="Equation (10) over all sensors, percent; null without baseline or cells.")
+    di_by_group_percent: dict[str, float | None]
+    n_passages: int = Field(description="Passages counted in the window (all classes).")
+    n_bins: int = Field(description="Velocity bins that entered the DI.")
+    n_cells: int = Field(description="(sensor, bin) cells that entered the DI.")
+    coverage: float | None = Field(description="Cells used / usable baseline cells.")
+    baseline_id: int | None
+
+
+class DamageIndexPage(BaseModel):
+    bridge_id: int
+    baseline: BaselineRef | None = Field(description="The active baseline, against which the DI is stored.")
+    min_passages_per_bin: int
+    min_dynamic_increment: float
+    windows: list[WindowRead]
+    next: str | None = Field(description="Cursor of the next page (a window start); null on the last.")
+
+
+class PatternCell(BaseModel):
+    sensor_code: str
+    group: str
+    velocity_bin: int
+    speed_low_m_s: float
+    speed_high_m_s: float
+    count: int
+    mean_daf: float | None
+    std_daf: float | None
+    baseline_count: int
+    baseline_mean_daf: float | None
+    baseline_std_daf: float | None
+
+
+class DafPattern(BaseModel):
+    bridge_id: int
+    start: datetime | None
+    end: datetime | None
+    vehicle_class: str | None
+    baseline: BaselineRef | None
+    velocity_bin_m_s: float
+    note: str = "Aggregated over whole windows whose start lies in [start, end)."
+    cells: list[PatternCell]
