@@ -202,12 +202,12 @@ def generate_road_profile(road_class: str, seed: int | None, span_m: float,
         raise ValueError("a random road needs a seed")
     if span_m <= 0.0 or approach_m < 0.0 or tail_m < 0.0 or dx_m <= 0.0:
         raise ValueError("span_m and dx_m must be positive, approach_m and tail_m >= 0")
-    n_points = int(round((approach_m + span_m + tail_m) / dx_m)) + 1
+    n_points = round((approach_m + span_m + tail_m) / dx_m) + 1
     x_m = -approach_m + dx_m * np.arange(n_points)
     rng = np.random.default_rng(seed)
     elevation = random_phase_profile(n_points, dx_m, road_class, rng, min_frequency_cycles_m,
                                      max_frequency_cycles_m)
-    window = int(round(tyre_patch_m / dx_m))
+    window = round(tyre_patch_m / dx_m)
     if window > 1:
         elevation = scipy.ndimage.uniform_filter1d(elevation, size=window, mode="wrap")
     if ramp_m > 0.0:

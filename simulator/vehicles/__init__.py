@@ -1,6 +1,11 @@
 """Vehicle models of the VBI simulator (see :mod:`simulator.vehicles.base` for the interface)."""
 
-from simulator.vehicles.base import GRAVITY_M_S2, Vehicle, VehicleResponse, moving_force_vehicle
+from simulator.vehicles.base import (
+    GRAVITY_M_S2,
+    Vehicle,
+    VehicleResponse,
+    moving_force_vehicle,
+)
 from simulator.vehicles.fleet import artic_6axle, rigid_2axle, rigid_3axle
 from simulator.vehicles.paper_truck import paper_5axle
 from simulator.vehicles.registry import VEHICLES, vehicle_by_name

@@ -6,7 +6,11 @@ from collections.abc import Callable
 
 from simulator.vehicles.base import Vehicle, moving_force_vehicle
 from simulator.vehicles.fleet import artic_6axle, rigid_2axle, rigid_3axle
-from simulator.vehicles.paper_truck import AXLE_SPACINGS_M, PAPER_WHEEL_LOADS_KN, paper_5axle
+from simulator.vehicles.paper_truck import (
+    AXLE_SPACINGS_M,
+    PAPER_WHEEL_LOADS_KN,
+    paper_5axle,
+)
 from simulator.vehicles.simple import quarter_car, sprung_mass
 
 

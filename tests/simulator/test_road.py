@@ -4,8 +4,12 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from simulator.road import (ISO8608_GD_N0_M3, RoadProfile, generate_road_profile,
-                            random_phase_profile)
+from simulator.road import (
+    ISO8608_GD_N0_M3,
+    RoadProfile,
+    generate_road_profile,
+    random_phase_profile,
+)
 
 DX_M = 0.02
 

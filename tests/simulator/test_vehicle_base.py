@@ -3,8 +3,14 @@
 import numpy as np
 import pytest
 
-from simulator.vehicles import (GRAVITY_M_S2, VEHICLES, moving_force_vehicle, quarter_car,
-                                sprung_mass, vehicle_by_name)
+from simulator.vehicles import (
+    GRAVITY_M_S2,
+    VEHICLES,
+    moving_force_vehicle,
+    quarter_car,
+    sprung_mass,
+    vehicle_by_name,
+)
 
 DT_S = 0.001
 

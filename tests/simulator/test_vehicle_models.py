@@ -3,7 +3,13 @@
 import numpy as np
 import pytest
 
-from simulator.vehicles import GRAVITY_M_S2, VEHICLES, quarter_car, sprung_mass, vehicle_by_name
+from simulator.vehicles import (
+    GRAVITY_M_S2,
+    VEHICLES,
+    quarter_car,
+    sprung_mass,
+    vehicle_by_name,
+)
 
 TRUCKS = ["paper_5axle", "rigid_2axle", "rigid_3axle", "artic_6axle"]
 
