@@ -6,11 +6,9 @@ from typing import Annotated
 
 from fastapi import APIRouter, Path, Query, Request
 from fastapi.responses import JSONResponse
-from pydantic import AwareDatetime
-
 from app.api.bridges import BridgeId, WriteSessionDep
 from app.api.deps import SessionDep, SettingsDep
-from app.api.schemas.common import Page, decode_cursor, encode_cursor
+from app.api.schemas.common import Page, UtcDatetime, decode_cursor, encode_cursor
 from app.api.schemas.json_body import JsonBody
 from app.api.schemas.passages import BatchResult, PassageIn, PassageRead, PassageStatus
 from app.services import ingestion as service
@@ -68,8 +66,8 @@ def get_passage(passage_id: PassageId, session: SessionDep) -> PassageRead:
 def list_passages(
     bridge_id: BridgeId,
     session: SessionDep,
-    start: Annotated[AwareDatetime | None, Query(description="measured_at >= start")] = None,
-    end: Annotated[AwareDatetime | None, Query(description="measured_at < end")] = None,
+    start: Annotated[UtcDatetime | None, Query(description="measured_at >= start")] = None,
+    end: Annotated[UtcDatetime | None, Query(description="measured_at < end")] = None,
     status: PassageStatus | None = None,
     limit: Annotated[int, Query(ge=1, le=MAX_PASSAGE_PAGE)] = 100,
     cursor: Annotated[str | None, Query(max_length=64)] = None,

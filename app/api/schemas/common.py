@@ -4,9 +4,19 @@ from __future__ import annotations
 
 import base64
 import binascii
+from datetime import UTC, datetime
 from typing import Annotated, Any, Generic, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints, ValidationError
+from pydantic import (
+    AfterValidator,
+    AwareDatetime,
+    BaseModel,
+    ConfigDict,
+    Field,
+    StringConstraints,
+    ValidationError,
+)
+from pydantic_core import PydanticCustomError
 
 from app.errors import InvalidInput, field_error
 
@@ -20,7 +30,26 @@ MAX_REPORTED_ERRORS = 50
 #: Location parts (e.g. an unknown key the client sent) are cut to this many characters.
 MAX_LOC_PART_CHARS = 64
 
+#: Largest id any table can hold (BIGINT); larger values must not reach the driver.
+MAX_ID = 2**63 - 1
+#: Earliest time the service accepts or filters on: older is a clock error (or year 1).
+EARLIEST_UTC = datetime(2000, 1, 1, tzinfo=UTC)
+
 T = TypeVar("T")
+
+
+def _to_utc(value: datetime) -> datetime:
+    try:
+        utc = value.astimezone(UTC)
+    except OverflowError:
+        raise PydanticCustomError("datetime_range", "Input is outside the representable time range") from None
+    if utc < EARLIEST_UTC:
+        raise PydanticCustomError("datetime_range", "Input should be in the year 2000 or later")
+    return utc
+
+
+#: An aware time converted to UTC; refused when naive, before 2000 or beyond year 9999 in UTC.
+UtcDatetime = Annotated[AwareDatetime, AfterValidator(_to_utc)]
 
 
 class RequestModel(BaseModel):
@@ -49,7 +78,7 @@ def decode_cursor(cursor: str | None) -> int | None:
     try:
         text = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode()
         prefix, _, number = text.partition(":")
-        if prefix != "id" or not number.isdigit() or len(number) > 19:
+        if prefix != "id" or not number.isdigit() or int(number) > MAX_ID:
             raise ValueError(cursor)
         return int(number)
     except (ValueError, UnicodeDecodeError, binascii.Error) as exc:

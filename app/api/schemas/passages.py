@@ -10,9 +10,10 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Literal
 
-from pydantic import AwareDatetime, BaseModel, Field, StringConstraints
+from pydantic import BaseModel, BeforeValidator, Field
+from pydantic_core import PydanticCustomError
 
-from app.api.schemas.common import Code, RequestModel
+from app.api.schemas.common import Code, RequestModel, UtcDatetime
 
 #: Physical plausibility limits for one truck passage (DESIGN "Processing a passage", step 1).
 MAX_SPEED_M_S = 60.0
@@ -31,8 +32,18 @@ MAX_ABS_STRAIN_MICROSTRAIN = 1e6
 MAX_FUTURE_S = 300.0
 
 #: Vendor ids: printable ASCII without spaces, as used in URLs and logs.
-VendorPassageId = Annotated[str, StringConstraints(pattern=r"^[\x21-\x7e]{1,200}$")]
+VendorPassageId = Annotated[str, Field(pattern=r"^[\x21-\x7e]{1,200}$")]
 StrainSample = Annotated[float, Field(ge=-MAX_ABS_STRAIN_MICROSTRAIN, le=MAX_ABS_STRAIN_MICROSTRAIN)]
+
+
+def _iso_text_only(value: object) -> object:
+    # Lax datetime parsing would take 1764576902 as epoch seconds; the wire format is ISO 8601.
+    if not isinstance(value, str):
+        raise PydanticCustomError("iso8601_type", "Input should be an ISO 8601 string with a zone")
+    return value
+
+
+IsoDatetime = Annotated[UtcDatetime, BeforeValidator(_iso_text_only)]
 PassageStatus = Literal["queued", "processing", "processed", "rejected"]
 
 
@@ -41,7 +52,7 @@ class PassageIn(RequestModel):
 
     passage_id: VendorPassageId
     # Strict mode would refuse the ISO 8601 string that JSON carries; a zone is required.
-    measured_at: AwareDatetime = Field(strict=False, description="ISO 8601 with a zone; stored as UTC.")
+    measured_at: IsoDatetime = Field(strict=False, description="ISO 8601 with a zone; stored as UTC.")
     speed_m_s: Annotated[float, Field(gt=0.0, le=MAX_SPEED_M_S)]
     axle_weights_kn: Annotated[
         list[Annotated[float, Field(gt=0.0, le=MAX_AXLE_WEIGHT_KN)]],
