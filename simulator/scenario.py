@@ -288,9 +288,15 @@ def build_road(spec: RoadSpec, span_m: float, base_dir: str | None) -> Any:
         return RoadProfile.load(path)
     if spec.road_class == "smooth":
         return None
-    from simulator.road import iso8608_profile
+    from simulator.road import generate_road_profile
 
-    return iso8608_profile(spec.road_class, span_m=span_m, seed=spec.seed, approach_m=spec.approach_m)
+    return _generated_road(spec.road_class, spec.seed, span_m, spec.approach_m, generate_road_profile)
+
+
+@lru_cache(maxsize=32)
+def _generated_road(road_class: str, seed: int, span_m: float, approach_m: float, generate: Any) -> Any:
+    # The tail after the bridge must carry the front axle until the last axle leaves.
+    return generate(road_class, seed, span_m, approach_m=approach_m, tail_m=40.0)
 
 
 def build_solver(scenario: Scenario, bridge: Any, sensors: tuple[Sensor, ...]) -> Any:

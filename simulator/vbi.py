@@ -140,22 +140,35 @@ class _SensorOperators:
 def _wheel_rows(bridge: BridgeModel, wheel_x_m: np.ndarray, wheel_y_m: np.ndarray) -> scipy.sparse.csr_matrix:
     """Deflection rows of every wheel at every step, wheel-major: row ``w * n_steps + t``."""
     n_wheels, n_steps = wheel_x_m.shape
+    x = wheel_x_m.ravel()
     y = np.repeat(np.asarray(wheel_y_m, dtype=float), n_steps)
-    return bridge.displacement_rows(wheel_x_m.ravel(), y).tocsr()
+    # Only wheels on the span have non-zero rows: evaluate those, then put the
+    # empty rows back by expanding the row pointer (a third of the work saved).
+    on = (x >= 0.0) & (x <= bridge.span_m)
+    rows_on = bridge.displacement_rows(x[on], y[on]).tocsr()
+    counts = np.zeros(x.size + 1, dtype=np.int64)
+    counts[1:][on] = np.diff(rows_on.indptr)
+    indptr = np.cumsum(counts)
+    return scipy.sparse.csr_matrix((rows_on.data, rows_on.indices, indptr), shape=(x.size, bridge.n_dof))
 
 
 def _weighted_sum(per_wheel: np.ndarray, wheel_force_n: np.ndarray) -> np.ndarray:
-    """``sum_w per_wheel[w, t, :] * F[w, t]``, returned as (n_columns, n_steps)."""
-    out = np.zeros((per_wheel.shape[2], per_wheel.shape[1]))
-    for w in range(per_wheel.shape[0]):
-        out += (per_wheel[w] * wheel_force_n[w][:, None]).T
+    """``sum_w per_wheel[w, :, t] * F[w, t]``: (n_wheels, n_columns, n_steps) -> (n_columns, n_steps)."""
+    out = per_wheel[0] * wheel_force_n[0]
+    for w in range(1, per_wheel.shape[0]):
+        out += per_wheel[w] * wheel_force_n[w]
     return out
+
+
+def _per_wheel(rows: scipy.sparse.csr_matrix, columns: np.ndarray, n_wheels: int) -> np.ndarray:
+    """``rows @ columns`` as (n_wheels, n_columns, n_steps), time contiguous."""
+    values = np.asarray(rows @ columns)
+    return np.ascontiguousarray(values.reshape(n_wheels, -1, columns.shape[1]).transpose(0, 2, 1))
 
 
 def _static_from_rows(rows: scipy.sparse.csr_matrix, ops: _SensorOperators,
                       wheel_force_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    n_wheels, n_steps = wheel_force_n.shape
-    per_wheel = (rows @ ops.influence.T).reshape(n_wheels, n_steps, -1)
+    per_wheel = _per_wheel(rows, ops.influence.T, wheel_force_n.shape[0])
     out = _weighted_sum(per_wheel, wheel_force_n)
     return out[: ops.n_sensors], out[ops.n_sensors :]
 
@@ -191,8 +204,8 @@ def newmark_sdof_filter(omega_rad_s: float, damping_ratio: float, dt_s: float) -
 
 @dataclass(frozen=True)
 class _ModalPrepared:
-    phi_w: np.ndarray  # (n_wheels, n_steps, n_modes)
-    residual_w: np.ndarray  # (n_wheels, n_steps, 2 n_sensors) or (.., 0)
+    phi_w: np.ndarray  # (n_wheels, n_modes, n_steps): mode shapes under the wheels
+    residual_w: np.ndarray  # (n_wheels, 2 n_sensors, n_steps): static correction, or (.., 0, ..)
     rows: scipy.sparse.csr_matrix
 
 
@@ -245,17 +258,16 @@ class ModalSolver:
 
     def prepare(self, wheel_x_m: np.ndarray, wheel_y_m: np.ndarray) -> _ModalPrepared:
         rows = _wheel_rows(self.bridge, wheel_x_m, wheel_y_m)
-        n_wheels, n_steps = wheel_x_m.shape
-        values = np.asarray(rows @ self._columns).reshape(n_wheels, n_steps, -1)
+        values = _per_wheel(rows, self._columns, wheel_x_m.shape[0])
         m = self.n_modes
-        return _ModalPrepared(values[:, :, :m], values[:, :, m:], rows)
+        return _ModalPrepared(values[:, :m], values[:, m:], rows)
 
     def solve(self, prepared: _ModalPrepared, wheel_force_n: np.ndarray, dt_s: float) -> BridgeSolution:
         modal_force = _weighted_sum(prepared.phi_w, wheel_force_n)  # (n_modes, n_steps)
         q = np.empty_like(modal_force)
         for j, (b, a) in enumerate(self._filter_bank(dt_s)):
             q[j] = scipy.signal.lfilter(b, a, modal_force[j])
-        wheel_deflection = np.einsum("wtm,mt->wt", prepared.phi_w, q)
+        wheel_deflection = np.einsum("wmt,mt->wt", prepared.phi_w, q)
         out = self._out_modal @ q
         if self.static_correction:
             out += _weighted_sum(prepared.residual_w, wheel_force_n)
