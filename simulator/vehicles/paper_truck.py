@@ -67,9 +67,15 @@ axle 2 hop (Hz)                 10.7      10.77      +0.7 %
 tridem hop (Hz)                 11.6      10.18-10.25  -12 %
 ==============================  ========  =========  =========
 
-In this coupled model tractor bounce and semitrailer pitch are one mode (the semitrailer nods
-about its tridem while its front end heaves the tractor), which is presumably why the paper gives
-the same 1.49 Hz to both; the third pitch-plane mode (3.47 Hz) is not quoted in the paper. The
+Pitch-plane modes (the shapes, normalised to the largest body DOF): at 1.52 Hz the tractor heaves
+as a whole (front 1.08, rear 0.93) while the semitrailer's front rides with it and its tridem end moves
+half as much (fifth wheel 0.96, tridem 0.50): tractor bounce and semitrailer pitch in one mode, presumably why the paper gives
+1.49 Hz to both. At 2.30 Hz the tractor pitches about its drive axle (front -1.65, rear -0.40)
+while the semitrailer pitches about its middle (fifth wheel -0.67, tridem +0.76): we match it to
+the paper's tractor pitch. The third mode, 3.47 Hz, is an almost pure tractor pitch about its
+centre (front -2.07, rear +1.53) that the paper does not quote. No axle layout near the team's
+example puts three pitch-plane modes at 1.49 / 1.49 / 2.30 Hz (a search over the fifth wheel and
+the first two spacings got no closer than 1.44 / 1.57 / 2.30 with a 2.5 m wheelbase). The
 tridem hop cannot reach 11.6 Hz with Table 1's values: ``sqrt((k_s + k_t) / m_u) / 2 pi`` =
 ``sqrt(2.25e6 / 550) / 2 pi`` = 10.18 Hz, and no geometry changes it (11.6 Hz would need
 424 kg per wheel); we keep Table 1.

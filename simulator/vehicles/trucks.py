@@ -38,7 +38,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from simulator.vehicles.assembly import add_mass, add_spring_damper, unit
 from simulator.vehicles.base import GRAVITY_M_S2, Vehicle
@@ -231,33 +230,3 @@ def build_truck(name: str, tractor: BodySpec, trailer: BodySpec | None = None,
                    wheel_dof=wheel["dof"], tyre_stiffness_n_m=wheel["kt"],
                    tyre_damping_ns_m=wheel["ct"], static_wheel_load_n=wheel["load"],
                    dof_names=tuple(dof_names))
-
-
-def total_mass_kg(tractor: BodySpec, trailer: BodySpec | None = None) -> float:
-    """Sum of body and unsprung masses (kg)."""
-    bodies = [tractor] if trailer is None else [tractor, trailer]
-    return float(sum(b.mass_kg + sum(2.0 * a.wheel_mass_kg for a in b.axles) for b in bodies))
-
-
-def dominant_dof(vehicle: Vehicle) -> list[str]:
-    """Name of the DOF with the largest kinetic-energy share in every undamped mode.
-
-    Returns
-    -------
-    list of str, length n_dof
-        In the order of :meth:`Vehicle.natural_frequencies_hz` (ascending frequency).
-    """
-    _, shapes = vehicle.modes()
-    # Kinetic-energy share of DOF i in mode j: phi_ij (M phi_j)_i, sums to 1 for a mass-normalised mode.
-    energy = shapes * (vehicle.M @ shapes)
-    return [vehicle.dof_names[i] for i in np.argmax(np.abs(energy), axis=0)]
-
-
-def mode_frequencies_by_dof(vehicle: Vehicle) -> dict[str, NDArray[np.float64]]:
-    """Natural frequencies (Hz) grouped by the dominant DOF of their mode."""
-    frequencies, _ = vehicle.modes()
-    names = dominant_dof(vehicle)
-    result: dict[str, list[float]] = {}
-    for name, f in zip(names, frequencies):
-        result.setdefault(name, []).append(float(f))
-    return {k: np.array(v) for k, v in result.items()}

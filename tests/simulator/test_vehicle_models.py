@@ -119,3 +119,21 @@ def test_fleet_trucks_are_in_published_ranges(name):
 def test_unknown_vehicle_name():
     with pytest.raises(KeyError, match="paper_5axle"):
         vehicle_by_name("bicycle")
+
+
+def test_builder_rejects_indeterminate_layouts():
+    from simulator.vehicles.trucks import AxleSpec, BodySpec, build_truck
+
+    def axle(offset_m, group):
+        return AxleSpec(offset_m, group, 400.0, 400e3, 5e3, 1750e3, 3e3)
+
+    three_groups = BodySpec(10000.0, 30000.0, 5000.0, 2.0, 0.9,
+                            (axle(0.0, 0), axle(3.0, 1), axle(6.0, 2)))
+    with pytest.raises(ValueError, match="two axle groups"):
+        build_truck("x", three_groups)
+    tractor = BodySpec(5000.0, 8000.0, 3000.0, 1.5, 0.9, (axle(0.0, 0), axle(3.5, 1)))
+    two_group_trailer = BodySpec(20000.0, 1e5, 2e4, 8.0, 0.9, (axle(10.0, 2), axle(12.0, 3)))
+    with pytest.raises(ValueError, match="exactly one"):
+        build_truck("x", tractor, two_group_trailer, fifth_wheel_offset_m=3.0)
+    with pytest.raises(ValueError, match="fifth wheel"):
+        build_truck("x", tractor, two_group_trailer)
