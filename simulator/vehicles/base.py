@@ -36,10 +36,17 @@ One Newmark step is linear and time invariant in the state ``s = [x; v]`` (2 n_d
 
 ``A`` is diagonalised once per ``dt`` (cached on the instance): ``A = V diag(lam) V^-1``. Every
 eigen-coordinate is then a first-order recursion ``q[n] = lam q[n-1] + w[n]`` that
-``scipy.signal.lfilter`` runs in compiled code, and the forces are a matrix product of the
-eigen-coordinates. The result equals the plain time-stepping loop (:meth:`Vehicle.response_reference`)
-to round-off; ``tests/simulator/test_vehicle_base.py`` checks it. If ``V`` is ill-conditioned
-(condition number above ``_MAX_EIGVEC_COND``), the reference loop is used instead.
+``scipy.signal.lfilter`` runs in compiled code; only one eigenvalue of each complex-conjugate
+pair is filtered (the input is real, so its partner is the conjugate), and the forces are a real
+matrix product of ``[Re q; Im q]``. Matrix products run in column blocks below OpenBLAS's
+threading threshold (threaded GEMM on busy shared cores was 10x slower). The result equals the
+plain time-stepping loop (:meth:`Vehicle.response_reference`) to round-off (~1e-12 relative);
+``tests/simulator/test_vehicle_base.py`` checks it for every vehicle. If ``V`` is
+ill-conditioned (condition number above ``_MAX_EIGVEC_COND``; 17 for the paper truck), the
+reference loop is used instead.
+
+Speed (paper truck, 10 wheels x 7000 steps, dt 0.001 s, 2 shared cores under load): 4-6 ms per
+call at best, ~10 ms median, against ~300 ms for the reference loop; diagonalisation ~1 ms once.
 """
 
 from __future__ import annotations
