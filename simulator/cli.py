@@ -239,16 +239,21 @@ def _post_with_retry(client: Any, url: str, body: dict, retries: int, backoff_s:
     raise AssertionError("unreachable")
 
 
-def cmd_feed(args: argparse.Namespace) -> int:
+def _http_client(timeout_s: float) -> Any:
+    """The HTTP client of ``feed`` (a seam for tests, which swap in a mock transport)."""
     import httpx
 
+    return httpx.Client(timeout=timeout_s)
+
+
+def cmd_feed(args: argparse.Namespace) -> int:
     scenario = _load(args)
     built = scen.build(scenario)
     base = args.url.rstrip("/")
     rng = np.random.default_rng(args.seed)
     prefix = args.id_prefix or f"sim-{args.seed}-{datetime.now(timezone.utc):%Y%m%dT%H%M%S}"
     sent = {"accepted": 0, "duplicate": 0, "rejected": 0}
-    with httpx.Client(timeout=args.timeout_s) as client:
+    with _http_client(args.timeout_s) as client:
         bridge_id = args.bridge_id
         if args.register:
             body = paper_bridge_registration(built, args.name, args.window_s, args.velocity_bin_m_s)
