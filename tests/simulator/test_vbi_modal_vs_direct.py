@@ -1,13 +1,14 @@
 """Modal superposition (default modes) against the direct full-DOF Newmark solution.
 
-The paper crossing: 3078-DOF plate, 5-axle truck centred at y = 2.25 m, 20 m/s,
-15 gauges. Both solvers run the same uncoupled iteration; the strain histories
-must agree within 1 % of the peak.
+The paper crossing (``paper_healthy_20ms``): 3078-DOF plate, 5-axle truck centred
+at y = 2.25 m, class A road, 20 m/s, 15 gauges. Both solvers run the same uncoupled
+iteration; the strain histories must agree within 1 % of the peak.
 """
 
 import numpy as np
 import pytest
 
+from simulator import scenario as scen
 from simulator.bridge.plate import PlateModel
 from simulator.sensors import paper_sensors
 from simulator.vbi import DEFAULT_N_MODES, DirectSolver, ModalSolver, simulate_crossing
@@ -20,11 +21,14 @@ def plate():
 
 
 @pytest.mark.slow
-def test_paper_crossing_modal_matches_direct(plate):
-    sensors = paper_sensors()
-    truck = vehicle_by_name("paper_5axle")
-    modal = simulate_crossing(ModalSolver(plate, sensors), truck, 20.0)
-    direct = simulate_crossing(DirectSolver(plate, sensors), truck, 20.0)
+def test_paper_crossing_modal_matches_direct():
+    base = scen.load_scenario("paper_healthy_20ms")
+    assert base.n_modes == DEFAULT_N_MODES and base.road.road_class == "A"
+    modal_run = scen.build(base)
+    direct_run = scen.build(base.with_overrides(solver="direct"))
+    assert isinstance(direct_run.solver, DirectSolver)
+    modal, direct = modal_run.run(), direct_run.run()
+    assert modal.iterations >= 2
     assert modal.strain_microstrain.shape == direct.strain_microstrain.shape == (15, modal.time_s.size)
     peak = np.abs(direct.strain_microstrain).max()
     assert np.abs(modal.strain_microstrain - direct.strain_microstrain).max() < 0.01 * peak
