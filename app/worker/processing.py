@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from datetime import datetime
 
 import numpy as np
-from sqlalchemy import select, update
+from sqlalchemy import insert, select, update
 from sqlalchemy.orm import Session
 
 from app.analysis.passage import analyse_passage
@@ -166,12 +166,15 @@ def write_results(
 def _write_bridge_results(
     session: Session, bridge: Bridge, results: Sequence[AnalysedPassage], now: datetime
 ) -> None:
-    session.add_all(
-        PassageDaf(passage_id=r.passage_id, sensor_id=sensor_id, daf=daf)
-        for r in results
-        for sensor_id, daf in r.daf_by_sensor_id.items()
+    # Bulk INSERT with a parameter list (batched by the driver), not ORM objects.
+    session.execute(
+        insert(PassageDaf),
+        [
+            {"passage_id": r.passage_id, "sensor_id": sensor_id, "daf": daf}
+            for r in results
+            for sensor_id, daf in r.daf_by_sensor_id.items()
+        ],
     )
-    session.flush()
     lock_windows(session, bridge.id, [(r.window_start, r.window_end) for r in results], now)
     add_to_accumulators(session, bridge.id, _window_cells(results))
     add_passage_counts(
