@@ -32,20 +32,21 @@ MODAL_REPEATS = 31
 DIRECT_REPEATS = 3
 
 
-def _median_s(run, repeats: int) -> tuple[float, object]:
+def _timed(run, repeats: int) -> tuple[float, float, object]:
+    """Median and minimum wall time of ``run()`` (s) after one warm-up call, and its result."""
     result = run()  # warm-up: caches (filters, LU) as a long run would have them
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
         result = run()
         times.append(time.perf_counter() - start)
-    return statistics.median(times), result
+    return statistics.median(times), min(times), result
 
 
 def main() -> int:
     built = scen.build(scen.load_scenario("paper_healthy_20ms"))
     s = built.scenario
-    modal_s, modal = _median_s(built.run, MODAL_REPEATS)
+    modal_s, modal_min_s, modal = _timed(built.run, MODAL_REPEATS)
     direct_solver = DirectSolver(built.bridge, built.sensors)
 
     def run_direct():
@@ -53,17 +54,18 @@ def main() -> int:
                                  lane_centre_y_m=s.vehicle.lane_centre_y_m, dt_s=s.dt_s,
                                  approach_m=s.road.approach_m)
 
-    direct_s, direct = _median_s(run_direct, DIRECT_REPEATS)
+    direct_s, direct_min_s, direct = _timed(run_direct, DIRECT_REPEATS)
     peak = abs(direct.strain_microstrain).max()
     diff = abs(modal.strain_microstrain - direct.strain_microstrain).max() / peak
     ratio = direct_s / modal_s
     print(f"paper crossing: plate {built.bridge.n_dof} DOF, {built.vehicle.name}, {s.speed_m_s} m/s, "
-          f"road class {s.road.road_class}, {modal.time_s.size} samples, dt {s.dt_s} s")
+          f"road class {s.road.road_class}, {modal.time_s.size} samples, dt {s.dt_s} s, "
+          f"load average {os.getloadavg()[0]:.1f}")
     print(f"  modal  ({s.n_modes} modes + static correction): median {modal_s * 1e3:8.1f} ms "
-          f"over {MODAL_REPEATS}, {modal.iterations} iterations   target < {TARGET_MODAL_MS:.0f} ms "
-          f"{'OK' if modal_s * 1e3 < TARGET_MODAL_MS else 'MISSED'}")
+          f"(min {modal_min_s * 1e3:.1f}) over {MODAL_REPEATS}, {modal.iterations} iterations   "
+          f"target < {TARGET_MODAL_MS:.0f} ms {'OK' if modal_s * 1e3 < TARGET_MODAL_MS else 'MISSED'}")
     print(f"  direct (full-DOF Newmark, one LU):      median {direct_s * 1e3:8.1f} ms "
-          f"over {DIRECT_REPEATS}, {direct.iterations} iterations")
+          f"(min {direct_min_s * 1e3:.0f}) over {DIRECT_REPEATS}, {direct.iterations} iterations")
     print(f"  direct / modal: {ratio:6.0f}x   target >= {TARGET_RATIO:.0f}x "
           f"{'OK' if ratio >= TARGET_RATIO else 'MISSED'}")
     print(f"  max strain difference modal vs direct: {diff * 100:.3f} % of the peak ({peak:.2f} microstrain)")

@@ -307,44 +307,64 @@ class DirectSolver:
     def solve(self, prepared: scipy.sparse.csr_matrix, wheel_force_n: np.ndarray, dt_s: float) -> BridgeSolution:
         rows = prepared
         n_wheels, n_steps = wheel_force_n.shape
-        # Nodal loads per step: f[t] = sum_w rows[w, t]^T F[w, t].
-        step_of_row = np.tile(np.arange(n_steps), n_wheels)
+        # Step-major copies (row t * n_wheels + w), so that step t is one contiguous slice.
+        order = np.arange(n_wheels * n_steps).reshape(n_wheels, n_steps).T.ravel()
+        by_step = rows[order]
+        # Nodal loads per step: f[t] = sum_w rows[w, t]^T F[w, t], one sparse row per step.
         summing = scipy.sparse.csr_matrix(
-            (wheel_force_n.ravel(), (step_of_row, np.arange(n_wheels * n_steps))),
+            (wheel_force_n.T.ravel(), (np.repeat(np.arange(n_steps), n_wheels), np.arange(n_wheels * n_steps))),
             shape=(n_steps, n_wheels * n_steps),
         )
-        loads = np.asarray((summing @ rows).toarray())  # (n_steps, n_dof)
-        u_all = self._integrate(loads, dt_s)
-        nnz_row = np.repeat(np.arange(rows.shape[0]), np.diff(rows.indptr))
-        products = rows.data * u_all[step_of_row[nnz_row], rows.indices]
-        wheel_deflection = np.bincount(nnz_row, products, minlength=rows.shape[0]).reshape(n_wheels, n_steps)
-        strain = np.asarray(self._ops.S @ u_all.T)
-        deflection = np.asarray(self._ops.D @ u_all.T)
-        return BridgeSolution(wheel_deflection, strain, deflection)
+        loads = (summing @ by_step).tocsr()
+        loads.sum_duplicates()
+        observe = scipy.sparse.vstack([self._ops.S, self._ops.D]).tocsr()
+        outputs, wheel_deflection = self._integrate(loads, by_step, n_wheels, observe, dt_s)
+        n_s = self._ops.n_sensors
+        return BridgeSolution(wheel_deflection, outputs[:n_s], outputs[n_s:])
 
-    def _integrate(self, loads: np.ndarray, dt_s: float) -> np.ndarray:
-        """Newmark (gamma 1/2, beta 1/4) from rest; ``loads`` (n_steps, n_dof) -> displacements, same shape."""
+    def _integrate(self, loads: scipy.sparse.csr_matrix, by_step: scipy.sparse.csr_matrix, n_wheels: int,
+                   observe: scipy.sparse.csr_matrix, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Newmark (gamma 1/2, beta 1/4) from rest, observing as it goes (no (n_steps, n_dof) history).
+
+        Returns the observed outputs ``observe @ u`` (n_outputs, n_steps) and the
+        deflection under the wheels (n_wheels, n_steps).
+        """
         b = self.bridge
         lu = self._effective_lu(dt_s)
         M, K, alpha, beta = b.M, b.K, b.rayleigh_alpha, b.rayleigh_beta
         n_steps, n_dof = loads.shape
-        u_all = np.zeros((n_steps, n_dof))
+        outputs = np.zeros((observe.shape[0], n_steps))
+        wheel = np.zeros((n_steps, n_wheels))
         u = np.zeros(n_dof)
         v = np.zeros(n_dof)
+        f = np.zeros(n_dof)
+
+        def load(n: int) -> np.ndarray:
+            f[:] = 0.0
+            a, z = loads.indptr[n], loads.indptr[n + 1]
+            f[loads.indices[a:z]] = loads.data[a:z]
+            return f
+
+        f0 = load(0)
         # Consistent initial acceleration (zero when the bridge starts unloaded).
-        acc = scipy.sparse.linalg.spsolve(M.tocsc(), loads[0]) if np.any(loads[0]) else np.zeros(n_dof)
+        acc = scipy.sparse.linalg.spsolve(M.tocsc(), f0) if np.any(f0) else np.zeros(n_dof)
         c1, c2 = 4.0 / dt_s**2, 4.0 / dt_s
         for n in range(1, n_steps):
             # rhs = f + M (c1 u + c2 v + a) + C (2/dt u + v), with C = alpha M + beta K.
             damp = (2.0 / dt_s) * u + v
-            rhs = loads[n] + M @ (c1 * u + c2 * v + acc + alpha * damp) + beta * (K @ damp)
+            rhs = load(n) + M @ (c1 * u + c2 * v + acc + alpha * damp) + beta * (K @ damp)
             u_new = lu.solve(rhs)
             du = u_new - u
             v_new = (2.0 / dt_s) * du - v
             acc = c1 * du - c2 * v - acc
             u, v = u_new, v_new
-            u_all[n] = u
-        return u_all
+            outputs[:, n] = observe @ u
+            block = by_step.indptr[n * n_wheels : (n + 1) * n_wheels + 1]
+            if block[-1] > block[0]:
+                products = by_step.data[block[0] : block[-1]] * u[by_step.indices[block[0] : block[-1]]]
+                sums = np.concatenate([[0.0], np.cumsum(products)])
+                wheel[n] = sums[block - block[0]][1:] - sums[block - block[0]][:-1]
+        return outputs, wheel.T.copy()
 
     def static_response(self, prepared: scipy.sparse.csr_matrix, wheel_force_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return _static_from_rows(prepared, self._ops, wheel_force_n)
