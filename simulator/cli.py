@@ -22,7 +22,7 @@ import io
 import json
 import sys
 import time
-from datetime import datetime, timezone
+from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -49,6 +49,12 @@ def _emit(text: str, path: str | None) -> None:
         Path(path).write_text(text, encoding="utf-8")
     else:
         sys.stdout.write(text if text.endswith("\n") else text + "\n")
+
+
+def _parse_time(text: str) -> datetime:
+    """ISO 8601 (``Z`` allowed); a time without a zone is UTC."""
+    moment = datetime.fromisoformat(text.replace("Z", "+00:00"))
+    return moment if moment.tzinfo else moment.replace(tzinfo=timezone.utc)
 
 
 def _add_scenario_options(parser: argparse.ArgumentParser, speed: bool = True) -> None:
@@ -110,7 +116,7 @@ def cmd_crossing(args: argparse.Namespace) -> int:
     result = built.run()
     elapsed = time.perf_counter() - started
     noise = output.MeasurementNoise(**scenario.noise.model_dump())
-    measured_at = datetime.fromisoformat(args.measured_at.replace("Z", "+00:00")) if args.measured_at else None
+    measured_at = _parse_time(args.measured_at) if args.measured_at else None
     passage = output.passage_document(result, built.vehicle, passage_id=args.passage_id,
                                       measured_at=measured_at, noise=noise, downsample=scenario.downsample,
                                       temperature_c=args.temperature_c, lane=args.lane)
@@ -252,6 +258,7 @@ def cmd_feed(args: argparse.Namespace) -> int:
     base = args.url.rstrip("/")
     rng = np.random.default_rng(args.seed)
     prefix = args.id_prefix or f"sim-{args.seed}-{datetime.now(timezone.utc):%Y%m%dT%H%M%S}"
+    start_at = _parse_time(args.start_at) if args.start_at else None
     sent = {"accepted": 0, "duplicate": 0, "rejected": 0}
     with _http_client(args.timeout_s) as client:
         bridge_id = args.bridge_id
@@ -272,8 +279,11 @@ def cmd_feed(args: argparse.Namespace) -> int:
             result = built.run(speed)
             noise_seed = None if scenario.noise.seed is None else scenario.noise.seed + args.seed * 100_003 + index
             noise = output.MeasurementNoise(scenario.noise.std_microstrain, scenario.noise.relative_to_peak, noise_seed)
+            # With --start-at the bodies are a pure function of the options, so that a re-run
+            # with the same --id-prefix is recognised by the service as the same passages.
+            measured_at = None if start_at is None else start_at + timedelta(seconds=index * args.interval_s)
             passage = output.passage_document(result, built.vehicle, passage_id=f"{prefix}-{index:06d}",
-                                              noise=noise, downsample=scenario.downsample,
+                                              measured_at=measured_at, noise=noise, downsample=scenario.downsample,
                                               temperature_c=args.temperature_c, lane=args.lane)
             response = _post_with_retry(client, f"{base}/v1/bridges/{bridge_id}/passages", passage,
                                         args.retries, args.backoff_s)
@@ -351,6 +361,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed-max", type=float, default=25.0, help="highest speed, m/s")
     p.add_argument("--seed", type=int, default=0, help="seed of the speeds (and noise)")
     p.add_argument("--id-prefix", help="passage id prefix (default sim-<seed>-<start time>)")
+    p.add_argument("--start-at", help="ISO 8601 time of the first passage (default: each passage is stamped now)")
+    p.add_argument("--interval-s", type=float, default=60.0, help="time between passages with --start-at, s")
     p.add_argument("--temperature-c", type=float, help="temperature to report, C")
     p.add_argument("--lane", type=int, help="lane number to report")
     p.add_argument("--retries", type=int, default=5, help="retries per request on network errors, 429, 5xx")

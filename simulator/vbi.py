@@ -117,10 +117,12 @@ class _SensorOperators:
         self.sensors = tuple(sensors)
         x, y = sensor_coordinates(self.sensors)
         depths = np.array([s.depth_below_neutral_axis_m for s in self.sensors])
-        strain_rows = [
-            bridge.strain_rows(x[i : i + 1], y[i : i + 1], float(depths[i])) for i in range(len(x))
-        ] if np.unique(depths).size > 1 else [bridge.strain_rows(x, y, float(depths[0]))]
-        self.S = scipy.sparse.vstack(strain_rows).tocsr()
+        if np.unique(depths).size == 1:
+            self.S = bridge.strain_rows(x, y, float(depths[0])).tocsr()
+        else:  # gauges at different depths: one row each
+            self.S = scipy.sparse.vstack(
+                [bridge.strain_rows(x[i : i + 1], y[i : i + 1], float(d)) for i, d in enumerate(depths)]
+            ).tocsr()
         self.D = bridge.displacement_rows(x, y).tocsr()
         self._influence: np.ndarray | None = None
 

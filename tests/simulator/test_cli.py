@@ -119,3 +119,20 @@ def test_feed_registers_and_retries_with_the_same_passage_id(capsys, monkeypatch
     assert posts[0][1] == posts[1][1]  # the retry resends the same document
     speeds = [b["speed_m_s"] for _, b in posts[1:]]
     assert all(15 <= v <= 25 for v in speeds) and speeds[0] != speeds[1]
+
+
+def test_feed_with_start_time_resends_identical_bodies(capsys, monkeypatch):
+    bodies: list[dict] = []
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        bodies.append(json.loads(request.content))
+        return httpx.Response(202 if len(bodies) <= 2 else 200, json={})
+
+    monkeypatch.setattr(cli, "_http_client", lambda timeout: httpx.Client(transport=httpx.MockTransport(handler)))
+    argv = ["feed", "--bridge-id", "1", "--count", "2", "--rate", "0", "--seed", "4", "--id-prefix", "r",
+            "--start-at", "2026-12-01T00:00:00Z", "--interval-s", "30", "--json", "--quiet"]
+    assert run(capsys, *argv)[0] == 0
+    code, out, _ = run(capsys, *argv)
+    assert code == 0 and json.loads(out)["duplicate"] == 2
+    assert bodies[:2] == bodies[2:]
+    assert [b["measured_at"] for b in bodies[:2]] == ["2026-12-01T00:00:00.000Z", "2026-12-01T00:00:30.000Z"]
