@@ -51,6 +51,13 @@ def _emit(text: str, path: str | None) -> None:
         sys.stdout.write(text if text.endswith("\n") else text + "\n")
 
 
+def _warn_lift_off(result: vbi.CrossingResult) -> None:
+    if result.wheel_lift_off:
+        print(f"\nshm-sim: warning: a wheel force went negative at {result.speed_m_s:g} m/s "
+              f"(min {result.wheel_force_n.min() / 1000:.1f} kN); the linear tyre model does not "
+              "model loss of contact", file=sys.stderr)
+
+
 def _parse_time(text: str) -> datetime:
     """ISO 8601 (``Z`` allowed); a time without a zone is UTC."""
     moment = datetime.fromisoformat(text.replace("Z", "+00:00"))
@@ -115,6 +122,7 @@ def cmd_crossing(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     result = built.run()
     elapsed = time.perf_counter() - started
+    _warn_lift_off(result)
     noise = output.MeasurementNoise(**scenario.noise.model_dump())
     measured_at = _parse_time(args.measured_at) if args.measured_at else None
     passage = output.passage_document(result, built.vehicle, passage_id=args.passage_id,
@@ -170,6 +178,7 @@ def sweep_rows(built: scen.BuiltScenario, speeds: Sequence[float], progress: Pro
     rows = []
     for i, speed in enumerate(speeds):
         result = built.run(float(speed))
+        _warn_lift_off(result)
         truth = vbi.exact_static_response(built.solver, result)
         seed = None if scenario.noise.seed is None else scenario.noise.seed + i
         noise = output.MeasurementNoise(scenario.noise.std_microstrain, scenario.noise.relative_to_peak, seed)

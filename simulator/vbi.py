@@ -426,6 +426,12 @@ class CrossingResult:
     def sampling_rate_hz(self) -> float:
         return 1.0 / self.dt_s
 
+    @property
+    def wheel_lift_off(self) -> bool:
+        """True if a wheel force went negative: the linear tyre model (no loss of contact)
+        is then outside its validity, e.g. a heavy truck on a class C road at speed."""
+        return bool(np.any(self.wheel_force_n < 0.0))
+
 
 @dataclass(frozen=True)
 class CrossingGrid:

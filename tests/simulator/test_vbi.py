@@ -63,3 +63,15 @@ def test_newmark_filter_static_gain_and_stability():
     b, a = newmark_sdof_filter(2 * np.pi * 4.0, 0.03, 0.001)
     assert b.sum() / a.sum() == pytest.approx(1 / (2 * np.pi * 4.0) ** 2, rel=1e-12)
     assert np.all(np.abs(np.roots(a)) < 1.0)
+
+
+def test_lift_off_is_flagged(solver):
+    smooth = simulate_crossing(solver, quarter_car(), 20.0)
+    assert not smooth.wheel_lift_off
+
+    class Bumpy:  # a 5 cm step down on the span: the tyre would leave the road
+        @staticmethod
+        def elevation_at(x):
+            return np.where(np.asarray(x) > 5.0, -0.05, 0.0)
+
+    assert simulate_crossing(solver, quarter_car(), 20.0, Bumpy()).wheel_lift_off
