@@ -6,12 +6,17 @@ from typing import Annotated
 
 from fastapi import APIRouter, Path, Query, Request
 from fastapi.responses import JSONResponse
+from sqlalchemy.orm import Session, sessionmaker
+from starlette.concurrency import run_in_threadpool
 from app.api.bridges import BridgeId, WriteSessionDep
 from app.api.deps import SessionDep, SettingsDep
 from app.api.schemas.common import Page, UtcDatetime, decode_cursor, encode_cursor
 from app.api.schemas.json_body import JsonBody
 from app.api.schemas.passages import BatchResult, PassageIn, PassageRead, PassageStatus
+from app.config import Settings
+from app.db.engine import unit_of_work
 from app.services import ingestion as service
+from app.services.ingestion import IngestOutcome
 
 router = APIRouter(tags=["passages"])
 
@@ -26,6 +31,16 @@ _INGEST_DOC = {
 }
 
 
+def _ingest_and_commit(
+    factory: sessionmaker[Session], bridge_id: int, body: object, settings: Settings
+) -> tuple[IngestOutcome, PassageRead]:
+    # One transaction, committed before this returns, so before the response is sent.
+    with unit_of_work(factory) as session:
+        outcome = service.ingest_passage(session, bridge_id, body, settings)
+        read = service.read_outcome(session, outcome)
+    return outcome, read
+
+
 @router.post(
     "/v1/bridges/{bridge_id}/passages",
     status_code=202,
@@ -33,10 +48,17 @@ _INGEST_DOC = {
     responses={200: {"model": PassageRead}, 404: {}, 409: {}, 413: {}, 415: {}, 422: {}},
     openapi_extra=_INGEST_DOC,
 )
-def ingest_passage(bridge_id: BridgeId, body: JsonBody, session: WriteSessionDep, settings: SettingsDep) -> JSONResponse:
-    """Accept one passage: 202 once it and its traces are committed, 200 for a retry."""
-    outcome = service.ingest_passage(session, bridge_id, body, settings)
-    read = service.read_outcome(session, outcome)
+async def ingest_passage(bridge_id: BridgeId, body: JsonBody, request: Request) -> JSONResponse:
+    """Accept one passage: 202 once it and its traces are committed, 200 for a retry.
+
+    The hot path (150+ passages/s): the body is parsed on the event loop, then validation,
+    the inserts and the commit run in ONE worker-thread call. Sync dependencies would each
+    cost a thread hop of their own (session open, settings, route, session close).
+    """
+    state = request.app.state
+    outcome, read = await run_in_threadpool(
+        _ingest_and_commit, state.session_factory, bridge_id, body, state.settings
+    )
     return JSONResponse(
         read.model_dump(mode="json"),
         status_code=202 if outcome.created else 200,

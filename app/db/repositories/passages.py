@@ -1,15 +1,42 @@
-"""SQL for passages, their raw traces and their per-sensor DAF."""
+"""SQL for passages, their raw traces and their per-sensor DAF.
+
+Ingestion is the hot path (150+ passages/s of 120 KB traces): it uses Core statements, not
+the ORM unit of work, and an ``INSERT ... ON CONFLICT DO NOTHING`` on the vendor id, so that a
+new passage costs two inserts and no savepoint, and a concurrent duplicate waits for the
+first copy's transaction and then inserts nothing (PostgreSQL and SQLite both have it).
+"""
 
 from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Sequence
 from datetime import datetime
+from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import bindparam, insert, select
+from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
 from app.db.models import Passage, PassageDaf, PassageTrace, Sensor
+
+
+# Statements built once: building one per request (``.values(**row)``) costs more CPU than
+# the round trip itself; with bound parameters SQLAlchemy compiles each once and caches it.
+_SENSOR_CODES = (
+    select(Sensor.code).where(Sensor.bridge_id == bindparam("bridge_id")).order_by(Sensor.position)
+)
+_INSERT_PASSAGE = {
+    name: dialect_insert(Passage.__table__)
+    .on_conflict_do_nothing(index_elements=["bridge_id", "vendor_passage_id"])
+    .returning(Passage.__table__.c.id)
+    for name, dialect_insert in (("postgresql", postgresql.insert), ("sqlite", sqlite.insert))
+}
+_INSERT_TRACE = insert(PassageTrace.__table__)
+
+
+def sensor_codes(session: Session, bridge_id: int) -> list[str]:
+    """The bridge's sensor codes in its order (empty if there is no such bridge)."""
+    return list(session.connection().execute(_SENSOR_CODES, {"bridge_id": bridge_id}).scalars())
 
 
 def find_by_vendor_id(session: Session, bridge_id: int, vendor_passage_id: str) -> Passage | None:
@@ -20,14 +47,30 @@ def find_by_vendor_id(session: Session, bridge_id: int, vendor_passage_id: str) 
     ).one_or_none()
 
 
-def add_passage(session: Session, passage: Passage, trace: PassageTrace) -> Passage:
-    """Insert a passage and its trace row; flushes, so a duplicate raises IntegrityError here."""
-    session.add(passage)
-    session.flush()
-    trace.passage_id = passage.id
-    session.add(trace)
-    session.flush()
-    return passage
+def insert_passage_if_new(
+    session: Session, values: dict[str, Any], sensor_codes: Sequence[str], traces_f32: bytes
+) -> int | None:
+    """Insert a passage and its trace row; None (and nothing inserted) if its vendor id exists.
+
+    Parameters
+    ----------
+    values : dict
+        Column values of the passage row (without ``id``).
+    sensor_codes : sequence of str
+        Row order of `traces_f32`.
+    traces_f32 : bytes
+        float32 little-endian, row-major, shape (len(sensor_codes), n_samples).
+    """
+    connection = session.connection()
+    statement = _INSERT_PASSAGE[connection.dialect.name]
+    passage_id = connection.execute(statement, values).scalar_one_or_none()
+    if passage_id is None:
+        return None
+    connection.execute(
+        _INSERT_TRACE,
+        {"passage_id": passage_id, "sensor_codes": list(sensor_codes), "strain_microstrain_f32": traces_f32},
+    )
+    return int(passage_id)
 
 
 def get_passage(session: Session, passage_id: int) -> Passage | None:

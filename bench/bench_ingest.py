@@ -1,0 +1,268 @@
+"""Ingestion throughput over HTTP: passages of 15 sensors x 2,000 samples into PostgreSQL.
+
+Starts one real uvicorn server process (``app.main:create_app --factory``, worker off) on
+127.0.0.1 and a free port, against a fresh PostgreSQL database that this script creates and
+migrates (falls back to SQLite, with a note, when PostgreSQL is unreachable). A client with a
+few concurrent connections (httpx, asyncio) posts N pre-serialised passages and reports
+passages/s and p50/p95 latency beside:
+
+* the target, 150 passages/s;
+* the same server on SQLite (a baseline measured in the same run);
+* the parse step alone, per passage: FastAPI's default body path (``json.loads`` + pydantic on
+  Python objects, ``list[float]``) against ours (orjson + strict model + float32 array).
+
+Client and server share this machine's cores, so the HTTP figures are a lower bound for the
+server alone. Run: ``.venv/bin/python bench/bench_ingest.py [--passages 600] [--concurrency 4]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import httpx  # noqa: E402
+import orjson  # noqa: E402
+from pydantic import BaseModel, ConfigDict  # noqa: E402
+from sqlalchemy import create_engine, text  # noqa: E402
+
+from app.api.schemas.passages import PassageIn  # noqa: E402
+from app.config import Settings  # noqa: E402
+from app.db.migrate import upgrade_to_head  # noqa: E402
+from app.services.ingestion import prepare_passage  # noqa: E402
+from tests.synthetic import bridge_body, passage_body  # noqa: E402
+
+ADMIN_URL = os.environ.get("SHM_BENCH_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
+TARGET_PER_S = 150.0
+N_SAMPLES = 2000
+DECIMALS = 7  # ~400 KB bodies, as the issue states
+T0 = datetime(2026, 11, 1, tzinfo=UTC)
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def postgres_database() -> tuple[str, str] | None:
+    """A fresh migrated database: (name, url), or None if PostgreSQL does not answer."""
+    try:
+        admin = create_engine(ADMIN_URL, isolation_level="AUTOCOMMIT", connect_args={"connect_timeout": 3})
+        name = f"shm_bench_ingest_{uuid.uuid4().hex[:8]}"
+        with admin.connect() as connection:
+            connection.execute(text(f'CREATE DATABASE "{name}"'))
+        admin.dispose()
+    except Exception as exc:  # noqa: BLE001 - any failure means "no server"
+        print(f"note: PostgreSQL unreachable ({type(exc).__name__}); PostgreSQL figures skipped")
+        return None
+    url = ADMIN_URL.rsplit("/", 1)[0] + f"/{name}"
+    upgrade_to_head(url)
+    return name, url
+
+
+def drop_postgres_database(name: str) -> None:
+    admin = create_engine(ADMIN_URL, isolation_level="AUTOCOMMIT")
+    with admin.connect() as connection:
+        connection.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+    admin.dispose()
+
+
+def build_bodies(n: int, prefix: str) -> list[bytes]:
+    """N distinct passages (speed and seed vary), serialised once, outside the timed part."""
+    bodies = []
+    for k in range(n):
+        body = passage_body(
+            f"{prefix}-{k}", T0 + timedelta(seconds=37 * k), 12.0 + (k % 60) * 0.3,
+            n_samples=N_SAMPLES, noise_microstrain=0.2, seed=k, decimals=DECIMALS,
+        )
+        bodies.append(orjson.dumps(body))
+    return bodies
+
+
+class Server:
+    """One uvicorn process serving the app against `database_url`; stopped by its own pid."""
+
+    def __init__(self, database_url: str, uvicorn_options: tuple[str, ...] = ()) -> None:
+        self.port = free_port()
+        env = os.environ | {"SHM_DATABASE_URL": database_url, "SHM_LOG_LEVEL": "WARNING"}
+        command = [sys.executable, "-m", "uvicorn", "app.main:create_app", "--factory",
+                   "--host", "127.0.0.1", "--port", str(self.port), "--log-level", "warning", "--no-access-log", *uvicorn_options]
+        if os.environ.get("SHM_BENCH_SERVER_SCRIPT"):  # e.g. a profiling wrapper, given the port
+            command = [sys.executable, os.environ["SHM_BENCH_SERVER_SCRIPT"], str(self.port)]
+        self.process = subprocess.Popen(command, cwd=ROOT, env=env)
+        self.base_url = f"http://127.0.0.1:{self.port}"
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(self.base_url + "/readyz", timeout=1).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                time.sleep(0.2)
+        self.stop()
+        raise RuntimeError("the server did not become ready in 30 s")
+
+    def cpu_s(self) -> float:
+        """User + system CPU time of the server process so far, s (Linux /proc)."""
+        fields = Path(f"/proc/{self.process.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+    def stop(self) -> None:
+        self.process.terminate()
+        try:
+            self.process.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+
+
+async def post_all(base_url: str, path: str, bodies: list[bytes], concurrency: int) -> tuple[float, list[float], dict[int, int]]:
+    """Post every body with `concurrency` connections: (wall s, latencies s, status counts)."""
+    queue: asyncio.Queue[bytes] = asyncio.Queue()
+    for body in bodies:
+        queue.put_nowait(body)
+    latencies: list[float] = []
+    statuses: dict[int, int] = {}
+    limits = httpx.Limits(max_connections=concurrency, max_keepalive_connections=concurrency)
+    headers = {"content-type": "application/json"}
+    async with httpx.AsyncClient(base_url=base_url, limits=limits, timeout=60) as client:
+
+        async def worker() -> None:
+            while not queue.empty():
+                body = queue.get_nowait()
+                started = time.perf_counter()
+                response = await client.post(path, content=body, headers=headers)
+                latencies.append(time.perf_counter() - started)
+                statuses[response.status_code] = statuses.get(response.status_code, 0) + 1
+
+        started = time.perf_counter()
+        await asyncio.gather(*(worker() for _ in range(concurrency)))
+        wall = time.perf_counter() - started
+    return wall, latencies, statuses
+
+
+def run_http(
+    label: str, database_url: str, n: int, concurrency: int, uvicorn_options: tuple[str, ...] = ()
+) -> dict[str, float]:
+    server = Server(database_url, uvicorn_options)
+    try:
+        bridge = httpx.post(server.base_url + "/v1/bridges", json=bridge_body(f"bench {uuid.uuid4().hex[:6]}"))
+        bridge.raise_for_status()
+        path = f"/v1/bridges/{bridge.json()['id']}/passages"
+        warmup = build_bodies(20, f"warm-{label}")
+        asyncio.run(post_all(server.base_url, path, warmup, concurrency))
+        bodies = build_bodies(n, label)
+        cpu_before, client_before = server.cpu_s(), time.process_time()
+        wall, latencies, statuses = asyncio.run(post_all(server.base_url, path, bodies, concurrency))
+        server_cpu = server.cpu_s() - cpu_before
+        client_cpu = time.process_time() - client_before
+    finally:
+        server.stop()
+    if statuses != {202: n}:
+        raise RuntimeError(f"{label}: unexpected statuses {statuses}")
+    latencies_ms = sorted(1e3 * t for t in latencies)
+    return {
+        "per_s": n / wall,
+        "p50_ms": statistics.median(latencies_ms),
+        "p95_ms": latencies_ms[int(0.95 * (len(latencies_ms) - 1))],
+        "body_kb": statistics.fmean(len(b) for b in bodies) / 1e3,
+        "server_cpu_ms": 1e3 * server_cpu / n,
+        "client_cpu_ms": 1e3 * client_cpu / n,
+    }
+
+
+class FastApiDefaultPassage(BaseModel):
+    """What FastAPI's default path validates: a lax model on the output of ``json.loads``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    passage_id: str
+    measured_at: datetime
+    speed_m_s: float
+    axle_weights_kn: list[float]
+    axle_spacings_m: list[float]
+    sampling_rate_hz: float
+    strain_microstrain: dict[str, list[float]]
+    temperature_c: float | None = None
+    lane: int | None = None
+    multiple_presence: bool = False
+
+
+def parse_step_ms(bodies: list[bytes]) -> tuple[float, float]:
+    """ms per passage: (FastAPI default path, ours incl. checks, digest and float32 array)."""
+
+    codes = [s["code"] for s in bridge_body()["sensors"]]
+    settings = Settings()
+    now = datetime.now(UTC)
+
+    def default_path(raw: bytes) -> object:
+        return FastApiDefaultPassage.model_validate(json.loads(raw))
+
+    def our_path(raw: bytes) -> object:
+        return prepare_passage(orjson.loads(raw), codes, settings, now)
+
+    results = []
+    for path in (default_path, our_path):
+        for raw in bodies[:5]:
+            path(raw)
+        started = time.perf_counter()
+        for raw in bodies:
+            path(raw)
+        results.append(1e3 * (time.perf_counter() - started) / len(bodies))
+    assert PassageIn.model_validate(orjson.loads(bodies[0]))
+    return results[0], results[1]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--passages", type=int, default=600)
+    parser.add_argument("--concurrency", type=int, default=4)
+    parser.add_argument("--skip-sqlite", action="store_true")
+    args = parser.parse_args()
+
+    print(f"ingestion over HTTP: {args.passages} passages of 15 sensors x {N_SAMPLES} samples, "
+          f"{args.concurrency} connections, one uvicorn process, worker off; {os.cpu_count()} cores, "
+          f"load average {os.getloadavg()[0]:.2f}")
+    default_ms, ours_ms = parse_step_ms(build_bodies(60, "parse"))
+    print(f"parse step per passage: FastAPI default (json.loads + pydantic) {default_ms:.2f} ms, "
+          f"ours (orjson + strict model + float32) {ours_ms:.2f} ms ({default_ms / ours_ms:.1f}x)")
+
+    rows: list[tuple[str, dict[str, float]]] = []
+    database = postgres_database()
+    if database is not None:
+        name, url = database
+        try:
+            rows.append(("PostgreSQL", run_http("pg", url, args.passages, args.concurrency)))
+        finally:
+            drop_postgres_database(name)
+    if not args.skip_sqlite or database is None:
+        with tempfile.TemporaryDirectory() as tmp:
+            url = f"sqlite:///{tmp}/bench.sqlite3"
+            upgrade_to_head(url)
+            rows.append(("SQLite (baseline)", run_http("sqlite", url, args.passages, args.concurrency)))
+
+    print(f"{'database':<20}{'passages/s':>12}{'p50 ms':>10}{'p95 ms':>10}{'body KB':>10}"
+          f"{'server CPU ms/passage':>24}{'client CPU ms/passage':>24}")
+    for label, row in rows:
+        print(f"{label:<20}{row['per_s']:>12.1f}{row['p50_ms']:>10.1f}{row['p95_ms']:>10.1f}{row['body_kb']:>10.0f}"
+              f"{row['server_cpu_ms']:>24.2f}{row['client_cpu_ms']:>24.2f}")
+    print(f"{'target':<20}{TARGET_PER_S:>12.1f}")
+    if database is None:
+        print("note: measured on SQLite only; the target is stated for PostgreSQL")
+
+
+if __name__ == "__main__":
+    main()
