@@ -12,6 +12,7 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
 SQLITE_BUSY_TIMEOUT_MS = 30_000
+READ_ONLY_OPTION = "shm_read_only"
 
 
 def _prepare_sqlite_file(url: str) -> None:
@@ -36,9 +37,12 @@ def _configure_sqlite(engine: Engine) -> None:
 
     @event.listens_for(engine, "begin")
     def _on_begin(connection) -> None:  # type: ignore[no-untyped-def]
-        # BEGIN IMMEDIATE takes the write lock up front, so two writers queue on
-        # busy_timeout rather than deadlocking on a read-to-write upgrade.
-        connection.exec_driver_sql("BEGIN IMMEDIATE")
+        # A writer takes the write lock up front (BEGIN IMMEDIATE), so two writers
+        # queue on busy_timeout rather than deadlock on a read-to-write upgrade. A
+        # reader begins DEFERRED and, under WAL, never waits for a writer: the
+        # API's GETs stay fast while the worker writes.
+        read_only = connection.get_execution_options().get(READ_ONLY_OPTION, False)
+        connection.exec_driver_sql("BEGIN" if read_only else "BEGIN IMMEDIATE")
 
 
 def build_engine(url: str) -> Engine:
@@ -60,9 +64,15 @@ def session_factory(engine: Engine) -> sessionmaker[Session]:
 
 
 @contextmanager
-def unit_of_work(factory: sessionmaker[Session]) -> Iterator[Session]:
-    """One transaction: commit on success, roll back on any error."""
+def unit_of_work(factory: sessionmaker[Session], *, read_only: bool = False) -> Iterator[Session]:
+    """One transaction: commit on success, roll back on any error.
+
+    ``read_only`` lets SQLite begin without the write lock; it changes nothing on
+    PostgreSQL, where readers never wait for writers anyway.
+    """
     session = factory()
+    if read_only:
+        session.connection(execution_options={READ_ONLY_OPTION: True})
     try:
         yield session
         session.commit()

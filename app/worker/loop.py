@@ -67,7 +67,7 @@ class Worker:
         ids = self.claim()
         if not ids:
             return BatchOutcome(0, 0, 0)
-        with unit_of_work(self.factory) as session:
+        with unit_of_work(self.factory, read_only=True) as session:
             analysed, failures = analyse_claimed(
                 session, ids, self.token, self.settings.include_multiple_presence
             )

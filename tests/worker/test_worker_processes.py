@@ -29,7 +29,7 @@ def start_worker(database_url: str, **env: str) -> subprocess.Popen:
 
 
 def status_counts(factory) -> dict[str, int]:  # type: ignore[no-untyped-def]
-    with unit_of_work(factory) as session:
+    with unit_of_work(factory, read_only=True) as session:
         return dict(session.execute(select(Passage.status, func.count()).group_by(Passage.status)).all())
 
 
@@ -60,7 +60,7 @@ def seed_passages(database_url: str, n: int):  # type: ignore[no-untyped-def]
 
 
 def test_worker_killed_mid_batch_loses_nothing_and_counts_nothing_twice(database_url: str) -> None:
-    n = 400
+    n = 600
     engine, factory = seed_passages(database_url, n)
     process = start_worker(database_url, SHM_WORKER_LEASE_S="1")
     try:
