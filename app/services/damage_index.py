@@ -16,17 +16,17 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.analysis.damage_index import DamageIndex, damage_index, mean_and_std_from_sums
-from app.db.models import Baseline, BaselineBin, Bridge, DamageWindow, WindowAccumulator
-from app.db.repositories.baselines import baseline_bins
+from app.db.models import Baseline, Bridge, DamageWindow
+from app.db.repositories.baselines import baseline_cells
 from app.db.repositories.windows import accumulator_rows, windows_of
 
 
-def window_damage_index(
-    bridge: Bridge,
-    bins: Sequence[BaselineBin],
-    accumulators: Sequence[WindowAccumulator],
-) -> DamageIndex:
-    """Equation (10) for one window: dense (sensor, bin) cells built from stored rows."""
+def window_damage_index(bridge: Bridge, bins: Sequence, accumulators: Sequence) -> DamageIndex:
+    """Equation (10) for one window: dense (sensor, bin) cells built from stored rows.
+
+    ``bins``: rows with sensor_id, velocity_bin, count, mean_daf (a baseline's);
+    ``accumulators``: rows with sensor_id, velocity_bin, count, sum_daf, sum_sq_daf.
+    """
     sensor_row = {sensor.id: row for row, sensor in enumerate(bridge.sensors)}
     velocity_bins = sorted({b.velocity_bin for b in bins} | {a.velocity_bin for a in accumulators})
     column = {velocity_bin: col for col, velocity_bin in enumerate(velocity_bins)}
@@ -93,8 +93,8 @@ def refresh_windows(
         for window in windows:
             _store(window, None, None, now)
         return windows
-    bins = baseline_bins(session, baseline.id)
-    by_window: dict[datetime, list[WindowAccumulator]] = defaultdict(list)
+    bins = baseline_cells(session, baseline.id)
+    by_window: dict[datetime, list] = defaultdict(list)
     for row in accumulator_rows(session, bridge.id, baseline.vehicle_class, starts):
         by_window[row.window_start].append(row)
     for window in windows:

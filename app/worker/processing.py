@@ -16,11 +16,12 @@ from dataclasses import dataclass
 from datetime import datetime
 
 import numpy as np
-from sqlalchemy import insert, select, update
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from app.analysis.passage import analyse_passage
-from app.db.models import Bridge, Passage, PassageDaf, PassageTrace
+from app.db.models import Bridge, Passage, PassageTrace
+from app.db.repositories.dafs import insert_dafs
 from app.db.repositories.queue import lock_still_claimed, release_failed
 from app.db.repositories.windows import (
     CellKey,
@@ -166,15 +167,9 @@ def write_results(
 def _write_bridge_results(
     session: Session, bridge: Bridge, results: Sequence[AnalysedPassage], now: datetime
 ) -> None:
-    # Bulk INSERT with a parameter list (batched by the driver), not ORM objects.
-    session.execute(
-        insert(PassageDaf),
-        [
-            {"passage_id": r.passage_id, "sensor_id": sensor_id, "daf": daf}
-            for r in results
-            for sensor_id, daf in r.daf_by_sensor_id.items()
-        ],
-    )
+    insert_dafs(session, [
+        (r.passage_id, sensor_id, daf) for r in results for sensor_id, daf in r.daf_by_sensor_id.items()
+    ])
     lock_windows(session, bridge.id, [(r.window_start, r.window_end) for r in results], now)
     add_to_accumulators(session, bridge.id, _window_cells(results))
     add_passage_counts(

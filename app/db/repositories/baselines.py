@@ -21,6 +21,14 @@ def baseline_bins(session: Session, baseline_id: int) -> list[BaselineBin]:
     )
 
 
+def baseline_cells(session: Session, baseline_id: int) -> list:
+    """(sensor_id, velocity_bin, count, mean_daf) rows of a baseline, as plain rows."""
+    b = BaselineBin
+    return list(session.execute(
+        select(b.sensor_id, b.velocity_bin, b.count, b.mean_daf).where(b.baseline_id == baseline_id)
+    ))
+
+
 def _counted_passages(bridge_id: int, start: datetime, end: datetime, include_multiple_presence: bool):  # type: ignore[no-untyped-def]
     condition = and_(
         Passage.bridge_id == bridge_id,

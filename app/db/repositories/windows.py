@@ -6,7 +6,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 
-from sqlalchemy import delete, select, update
+from sqlalchemy import delete, select, text, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -56,20 +56,46 @@ def lock_windows(
     ).all()
 
 
+_UPSERT_ACCUMULATORS_PG = text("""
+    INSERT INTO window_accumulators
+        (bridge_id, window_start, vehicle_class, sensor_id, velocity_bin, count, sum_daf, sum_sq_daf)
+    SELECT :bridge_id, * FROM unnest(
+        CAST(:window_start AS timestamptz[]), CAST(:vehicle_class AS varchar[]),
+        CAST(:sensor_id AS integer[]), CAST(:velocity_bin AS integer[]), CAST(:count AS integer[]),
+        CAST(:sum_daf AS double precision[]), CAST(:sum_sq_daf AS double precision[]))
+    ON CONFLICT (bridge_id, window_start, vehicle_class, sensor_id, velocity_bin) DO UPDATE SET
+        count = window_accumulators.count + excluded.count,
+        sum_daf = window_accumulators.sum_daf + excluded.sum_daf,
+        sum_sq_daf = window_accumulators.sum_sq_daf + excluded.sum_sq_daf
+""")
+
+
 def add_to_accumulators(
     session: Session, bridge_id: int, cells: Mapping[CellKey, CellSums]
 ) -> None:
     """Add a batch's sums to the stored accumulators (upsert)."""
     if not cells:
         return
-    insert = _insert(session)
+    keys = sorted(cells)
+    if session.get_bind().dialect.name == "postgresql":
+        # One statement over arrays: a batch touches a few hundred cells, and one
+        # upsert per cell (even pipelined) is the worker's largest cost.
+        session.execute(_UPSERT_ACCUMULATORS_PG, {
+            "bridge_id": bridge_id,
+            "window_start": [k[0] for k in keys], "vehicle_class": [k[1] for k in keys],
+            "sensor_id": [k[2] for k in keys], "velocity_bin": [k[3] for k in keys],
+            "count": [cells[k].count for k in keys], "sum_daf": [cells[k].sum_daf for k in keys],
+            "sum_sq_daf": [cells[k].sum_sq_daf for k in keys],
+        })
+        return
     rows = [
         {"bridge_id": bridge_id, "window_start": window_start, "vehicle_class": vehicle_class,
-         "sensor_id": sensor_id, "velocity_bin": velocity_bin, "count": sums.count,
-         "sum_daf": sums.sum_daf, "sum_sq_daf": sums.sum_sq_daf}
-        for (window_start, vehicle_class, sensor_id, velocity_bin), sums in sorted(cells.items())
+         "sensor_id": sensor_id, "velocity_bin": velocity_bin, "count": cells[key].count,
+         "sum_daf": cells[key].sum_daf, "sum_sq_daf": cells[key].sum_sq_daf}
+        for key in keys
+        for window_start, vehicle_class, sensor_id, velocity_bin in [key]
     ]
-    stmt = insert(WindowAccumulator)
+    stmt = sqlite.insert(WindowAccumulator)
     stmt = stmt.on_conflict_do_update(
         index_elements=["bridge_id", "window_start", "vehicle_class", "sensor_id", "velocity_bin"],
         set_={
@@ -94,14 +120,19 @@ def add_passage_counts(
 
 def accumulator_rows(
     session: Session, bridge_id: int, vehicle_class: str, window_starts: Iterable[datetime] | None
-) -> list[WindowAccumulator]:
-    """Accumulators of one class, for the given windows (all windows when None)."""
-    stmt = select(WindowAccumulator).where(
-        WindowAccumulator.bridge_id == bridge_id, WindowAccumulator.vehicle_class == vehicle_class
+) -> list:  # list of Row(window_start, sensor_id, velocity_bin, count, sum_daf, sum_sq_daf)
+    """Accumulators of one class, for the given windows (all windows when None).
+
+    Plain rows, not ORM objects: a year of windows is ~10^5 of them, read on every
+    baseline activation, and identity-map bookkeeping would dominate.
+    """
+    a = WindowAccumulator
+    stmt = select(a.window_start, a.sensor_id, a.velocity_bin, a.count, a.sum_daf, a.sum_sq_daf).where(
+        a.bridge_id == bridge_id, a.vehicle_class == vehicle_class
     )
     if window_starts is not None:
-        stmt = stmt.where(WindowAccumulator.window_start.in_(list(window_starts)))
-    return list(session.scalars(stmt))
+        stmt = stmt.where(a.window_start.in_(list(window_starts)))
+    return list(session.execute(stmt))
 
 
 def windows_of(
