@@ -6,6 +6,7 @@
     shm-sim crossing [--scenario F] [--speed-m-s V] [--output P.json] [--truth T.json] [--json]
     shm-sim sweep    [--scenario F] --speed-min A --speed-max B --speed-step S [--format csv|json] [--output P]
     shm-sim feed     --url URL (--bridge-id N | --register) [--count K] [--rate R] [--speed-min A --speed-max B]
+    shm-sim reproduce [--tables 2,3,...] [--speed-step-m-s S] [--n-modes N] [--json] [--output P]
 
 A scenario is a JSON file (see :mod:`simulator.scenario`); a bare name such as
 ``paper_healthy_20ms`` is looked up in ``simulator/scenarios``. Without
@@ -312,6 +313,40 @@ def cmd_feed(args: argparse.Namespace) -> int:
     return 0 if sent["rejected"] == 0 else 1
 
 
+# --------------------------------------------------------------------------- reproduce
+def _table_list(text: str) -> tuple[int, ...]:
+    try:
+        tables = tuple(sorted({int(v) for v in text.split(",") if v.strip()}))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--tables takes numbers 2-7 separated by commas, got {text!r}") from None
+    if not tables or not set(tables) <= {2, 3, 4, 5, 6, 7}:
+        raise argparse.ArgumentTypeError(f"--tables takes numbers 2-7, got {text!r}")
+    return tables
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from simulator import reproduce
+
+    try:
+        config = reproduce.ReproductionConfig(
+            tables=args.tables, speed_step_m_s=args.speed_step_m_s, speed_min_kmh=args.speed_min_kmh,
+            speed_max_kmh=args.speed_max_kmh, n_modes=args.n_modes, road_seed=args.road_seed,
+            noise_seed=args.noise_seed, noise_draws=args.noise_draws,
+            min_dynamic_increment=args.min_dynamic_increment)
+    except ValueError as error:
+        print(f"shm-sim: {error}", file=sys.stderr)
+        return 2
+    result = reproduce.reproduce(config, progress=not args.quiet)
+    if result.n_lift_off:
+        print(f"shm-sim: warning: {result.n_lift_off} crossings had a negative wheel force (linear tyres)",
+              file=sys.stderr)
+    if args.json:
+        _emit(json.dumps(reproduce.result_document(result), indent=1), args.output)
+    else:
+        _emit(reproduce.format_result(result), args.output)
+    return 0
+
+
 # --------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="shm-sim", description="Vehicle-bridge interaction simulator "
@@ -380,6 +415,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="JSON summary on stdout")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_feed)
+
+    p = sub.add_parser("reproduce", help="the paper's Tables 2-7 from our models, beside the paper's",
+                       description="Recompute the paper's Table 2 (f1) and Tables 3-7 (DI per section) with "
+                                   "this simulator and print them beside the published values "
+                                   "(see simulator/reproduce.py and docs/reproduction.md).")
+    p.add_argument("--tables", type=_table_list, default=(2, 3, 4, 5, 6, 7),
+                   help="comma-separated paper tables to compute (default 2,3,4,5,6,7)")
+    p.add_argument("--speed-step-m-s", type=float, default=0.3, help="speed step and bin width, m/s (paper: 0.3)")
+    p.add_argument("--speed-min-kmh", type=float, default=10.0, help="lowest speed, km/h (paper: 10)")
+    p.add_argument("--speed-max-kmh", type=float, default=120.0, help="highest speed, km/h (paper: 120)")
+    p.add_argument("--n-modes", type=int, default=10, help="bridge modes of the modal solver (default 10)")
+    p.add_argument("--road-seed", type=int, default=1, help="seed of the class A and B roads (default 1)")
+    p.add_argument("--noise-seed", type=int, default=0, help="seed of the DAF noise of Tables 5-6 (default 0)")
+    p.add_argument("--noise-draws", choices=("independent", "shared"), default="independent",
+                   help="each state its own noise draws (default), or the same draws for every state")
+    p.add_argument("--min-dynamic-increment", type=float, default=0.01,
+                   help="leave out bins whose healthy |DAF - 1| is below this (service default 0.01; 0: none)")
+    p.add_argument("--output", "-o", help="output file (default stdout)")
+    p.add_argument("--json", action="store_true", help="JSON on stdout")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_reproduce)
     return parser
 
 
