@@ -690,69 +690,121 @@ class Claim:
     detail: str
 
 
-def _groups(cells: Iterable[DICell]) -> dict[tuple, dict[tuple[int, str], float | None]]:
-    """Cells by (table, road, noise, range, section) -> {(loss, extent): DI}."""
-    out: dict[tuple, dict[tuple[int, str], float | None]] = {}
+Groups = dict[tuple, dict[tuple[int, str], float | None]]
+
+
+def _groups(cells: Iterable[DICell]) -> Groups:
+    """Full-range cells by (table, road, noise, range, section) -> {(loss, extent): DI}."""
+    out: Groups = {}
     for c in cells:
-        out.setdefault((c.table, c.road_class, c.noise_percent, c.speed_range_kmh, c.section), {})[
-            (c.loss_percent, c.extent)] = c.di_percent
+        if c.speed_range_kmh == "all":
+            out.setdefault((c.table, c.road_class, c.noise_percent, c.speed_range_kmh, c.section), {})[
+                (c.loss_percent, c.extent)] = c.di_percent
     return out
 
 
-def groups_by_table(groups: dict[tuple, dict[tuple[int, str], float | None]],
-                    table: int) -> dict[str, dict[tuple[int, str], float | None]]:
-    """The full-range cells of one smooth-road table: ``{section: {(loss, extent): DI}}``."""
-    return {key[4]: values for key, values in groups.items() if key[0] == table and key[3] == "all"}
+def groups_by_table(groups: Groups, table: int, road: str = "smooth") -> dict[str, dict[tuple[int, str], float | None]]:
+    """The full-range cells of one table and road: ``{section: {(loss, extent): DI}}``."""
+    return {key[4]: values for key, values in groups.items() if key[0] == table and key[1] == road}
 
 
-def check_claims(result: ReproductionResult) -> tuple[Claim, ...]:
-    """The paper's qualitative claims, evaluated on our DIs (Tables 3-6; Table 7 is by range).
+def _verdict(claim: str, n_pairs: int, failures: list[str]) -> Claim:
+    return Claim(claim, not failures, f"{n_pairs - len(failures)}/{n_pairs} hold" +
+                 ("; fails: " + "; ".join(failures) if failures else ""))
 
-    1. DI grows with the loss: DI(30 %) > DI(10 %) for every section and extent.
-    2. DI grows from part-through to full-through: DI(full) > DI(part 1) and > DI(part 2).
-    3. DI changes many times more than f1: DI % / |relative f1 change %|, smallest over the cells.
-    4. Noise changes DI only a little: |DI(noise) - DI(no noise)| / DI(no noise) per section,
-       beside the DI that noise alone gives the healthy bridge.
-    """
-    claims = []
-    full_range = [c for c in result.cells if c.speed_range_kmh == "all"]
-    groups = _groups(full_range)
-    violations_loss, violations_extent = [], []
+
+def _claim_loss(groups: Groups) -> Claim:
+    failures = []
     for key, values in groups.items():
-        where = f"T{key[0]} {key[1]} {key[2]}% noise {key[4]}"
         for extent in EXTENTS:
             hi, lo = values.get((30, extent)), values.get((10, extent))
             if hi is not None and lo is not None and not hi > lo:
-                violations_loss.append(f"{where} {extent}: {hi:.2f} <= {lo:.2f}")
+                failures.append(f"T{key[0]} {key[1]} {key[2]}% noise {key[4]} {extent}: {hi:.2f} <= {lo:.2f}")
+    return _verdict("DI(30 %) > DI(10 %)", len(groups) * len(EXTENTS), failures)
+
+
+def _claim_extent(groups: Groups) -> Claim:
+    failures = []
+    for key, values in groups.items():
         for loss in LOSSES_PERCENT:
             full = values.get((loss, "full_through"))
             for part in ("part_through_1", "part_through_2"):
                 p = values.get((loss, part))
                 if full is not None and p is not None and not full > p:
-                    violations_extent.append(f"{where} {loss}% {part}: full {full:.2f} <= {p:.2f}")
-    n_pairs = len(groups) * len(EXTENTS)
-    claims.append(Claim("DI(30 %) > DI(10 %)", not violations_loss,
-                        f"{n_pairs - len(violations_loss)}/{n_pairs} pairs hold" +
-                        ("; fails: " + "; ".join(violations_loss) if violations_loss else "")))
-    n_pairs = len(groups) * len(LOSSES_PERCENT) * 2
-    claims.append(Claim("DI(full-through) > DI(part-through 1 and 2)", not violations_extent,
-                        f"{n_pairs - len(violations_extent)}/{n_pairs} pairs hold" +
-                        ("; fails: " + "; ".join(violations_extent) if violations_extent else "")))
-    ratios = [(c.di_percent / abs(c.f1_change_percent), c) for c in full_range
-              if c.di_percent is not None and c.f1_change_percent != 0]
-    if ratios:
-        low, cell = min(ratios, key=lambda item: item[0])
-        median = float(np.median([r for r, _ in ratios]))
-        claims.append(Claim("DI change >> relative f1 change", low > 1.0,
-                            f"DI / |df1/f1| smallest {low:.1f} (T{cell.table} {cell.road_class} {cell.section} "
-                            f"{cell.loss_percent}% {cell.extent}), median {median:.1f}"))
+                    failures.append(f"T{key[0]} {key[1]} {key[2]}% noise {key[4]} {loss}% {part}: "
+                                    f"full {full:.2f} <= {p:.2f}")
+    return _verdict("DI(full-through) > DI(part-through 1 and 2)", len(groups) * len(LOSSES_PERCENT) * 2,
+                    failures)
+
+
+def _claim_f1(cells: Sequence[DICell]) -> Claim | None:
+    ratios = [(c.di_percent / abs(c.f1_change_percent), c) for c in cells
+              if c.speed_range_kmh == "all" and c.di_percent is not None and c.f1_change_percent != 0]
+    if not ratios:
+        return None
+    low, cell = min(ratios, key=lambda item: item[0])
+    median = float(np.median([r for r, _ in ratios]))
+    return Claim("DI change >> relative f1 change", low > 1.0,
+                 f"DI / |df1/f1| smallest {low:.1f} (T{cell.table} {cell.road_class} {cell.section} "
+                 f"{cell.loss_percent}% {cell.extent}), median {median:.1f}")
+
+
+def _claim_sections(groups: Groups) -> list[Claim]:
+    """Section 4.4: A the least sensitive section, C the most (noise-free tables)."""
+    least, most, n = [], [], 0
+    tables = dict.fromkeys((table, road) for table, road, noise, _, _ in groups if not noise)
+    for table, road in tables:
+        by_section = groups_by_table(groups, table, road)
+        for cell in by_section["A"]:
+            values = {sec: by_section[sec].get(cell) for sec in SECTIONS}
+            if None in values.values():
+                continue
+            n += 1
+            where = f"T{table} {road} {cell[0]}% {cell[1]}"
+            if min(values, key=values.get) != "A":
+                least.append(f"{where}: {min(values, key=values.get)}")
+            if max(values, key=values.get) != "C":
+                most.append(f"{where}: {max(values, key=values.get)}")
+    return [_verdict("A is the least sensitive section", n, least),
+            _verdict("C is the most sensitive section", n, most)]
+
+
+def _claim_roughness(groups: Groups) -> Claim | None:
+    """Section 4.4: DI on a smooth road > class A > class B, "generally speaking" (cells that hold)."""
+    smooth, a, b = (groups_by_table(groups, t, r) for t, r in ((3, "smooth"), (4, "A"), (4, "B")))
+    if not (smooth and a and b):
+        return None
+    failures, n = [], 0
+    for section in SECTIONS:
+        for cell, value in smooth[section].items():
+            n += 1
+            if not (value > a[section][cell] > b[section][cell]):
+                failures.append(f"{section} {cell[0]}% {cell[1]}")
+    claim = _verdict("DI smooth > class A > class B (paper: 'generally speaking')", n, failures)
+    return Claim(claim.claim, 2 * len(failures) < n, claim.detail)
+
+
+def _claim_velocity(cells: Sequence[DICell]) -> Claim | None:
+    """Section 4.6: every section most sensitive at 61.56-72.36 km/h (full-through, 30 %)."""
+    ranges: dict[str, dict[str, float]] = {}
+    for c in cells:
+        if c.table == 7 and c.loss_percent == 30 and c.extent == "full_through" and c.di_percent is not None:
+            ranges.setdefault(c.section, {})[c.speed_range_kmh] = c.di_percent
+    if not ranges:
+        return None
+    best = {section: max(values, key=values.get) for section, values in ranges.items()}
+    failures = [f"{section}: {label}" for section, label in best.items() if label != "61.56-72.36"]
+    return _verdict("most sensitive speeds 61.56-72.36 km/h (30 % full-through)", len(best), failures)
+
+
+def _claim_noise(groups: Groups, noise_floor: dict[int, dict[str, float | None]]) -> list[Claim]:
+    claims = []
     clean_table = groups_by_table(groups, 3)
     for noise in (10, 20):
         noisy = groups_by_table(groups, 5 if noise == 10 else 6)
         if not (noisy and clean_table):
             continue
-        per_section = []
-        worst = 0.0
+        per_section, worst = [], 0.0
         for section in SECTIONS:
             changes = [abs(noisy[section][cell] - clean) / clean
                        for cell, clean in clean_table.get(section, {}).items()
@@ -760,12 +812,32 @@ def check_claims(result: ReproductionResult) -> tuple[Claim, ...]:
             if changes:
                 per_section.append(f"{section} mean {np.mean(changes):.0%} max {np.max(changes):.0%}")
                 worst = max(worst, float(np.max(changes)))
-        floor = result.noise_floor.get(noise, {})
+        floor = noise_floor.get(noise, {})
         claims.append(Claim(f"{noise} % DAF noise changes DI only a little (< 50 %)", worst < 0.5,
                             "relative change of DI against Table 3: " + ", ".join(per_section) +
                             "; healthy against healthy, noise alone (independent draws): " +
                             ", ".join(f"{k} {_fmt(v)}" for k, v in floor.items())))
-    return tuple(claims)
+    return claims
+
+
+def check_claims(result: ReproductionResult) -> tuple[Claim, ...]:
+    """The paper's qualitative claims, evaluated on our DIs.
+
+    1. DI grows with the loss: DI(30 %) > DI(10 %) for every section and extent (Tables 3-6).
+    2. DI grows from part-through to full-through: DI(full) > DI(part 1) and > DI(part 2).
+    3. DI changes many times more than f1: DI % / |relative f1 change %|, smallest over the cells.
+    4. Sections (4.4): A the least sensitive, C the most (noise-free Tables 3-4).
+    5. Roughness (4.4): DI smooth > class A > class B for most cells.
+    6. Velocity (4.6): every section most sensitive at 61.56-72.36 km/h.
+    7. Noise (4.5): |DI(noise) - DI(no noise)| / DI(no noise) per section under 50 %, beside the
+       DI that noise alone gives the healthy bridge.
+    """
+    groups = _groups(result.cells)
+    claims: list[Claim | None] = [_claim_loss(groups), _claim_extent(groups), _claim_f1(result.cells)]
+    claims += _claim_sections(groups)
+    claims += [_claim_roughness(groups), _claim_velocity(result.cells)]
+    claims += _claim_noise(groups, result.noise_floor)
+    return tuple(c for c in claims if c is not None and not c.detail.startswith("0/0"))
 
 
 # --------------------------------------------------------------------------- output

@@ -151,6 +151,8 @@ def test_each_crossing_is_simulated_once_and_reused():
 def test_table2_f1_changes_match_the_paper(reduced):
     rows = {(r.state, r.loss_percent): r for r in reduced.frequencies}
     assert rows[("healthy", 0)].f1_hz == pytest.approx(4.24, abs=0.005)
+    # Every state's MAF spans one HEALTHY period: 1000 Hz / 4.2401 Hz = 235.8 -> nearest odd 235.
+    assert reduced.filter_span_samples == 235
     for row in reduced.frequencies:
         # Published changes -0.70 .. -5.23 %; ours within 0.12 points (30 % part-through is the worst).
         assert row.change_percent == pytest.approx(row.paper_change_percent, abs=0.12)
@@ -216,14 +218,30 @@ def test_independent_noise_floor_scales_with_level(reduced):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("loss", [10, 30])
+@pytest.mark.parametrize("extent", EXTENTS)
+def test_quarter_span_is_the_least_sensitive_section(reduced, loss, extent):
+    # Section 4.4 of the paper; holds in our model too (the most sensitive is B here, C there).
+    a = reduced.cell(3, "A", loss, extent).di_percent
+    assert a < reduced.cell(3, "B", loss, extent).di_percent and a < reduced.cell(3, "C", loss, extent).di_percent
+
+
+@pytest.mark.slow
 def test_claims_and_text_output(reduced):
     claims = {c.claim: c for c in rep.check_claims(reduced)}
-    assert claims["DI(30 %) > DI(10 %)"].holds or "T6" in claims["DI(30 %) > DI(10 %)"].detail
+    assert set(claims) == {
+        "DI(30 %) > DI(10 %)", "DI(full-through) > DI(part-through 1 and 2)", "DI change >> relative f1 change",
+        "A is the least sensitive section", "C is the most sensitive section",
+        "most sensitive speeds 61.56-72.36 km/h (30 % full-through)",
+        "10 % DAF noise changes DI only a little (< 50 %)", "20 % DAF noise changes DI only a little (< 50 %)"}
     assert claims["DI change >> relative f1 change"].holds
+    assert claims["A is the least sensitive section"].holds and claims["A is the least sensitive section"].detail == "6/6 hold"
     text = rep.format_result(reduced)
     for title in ("Table 2", "Table 3", "Table 5", "Table 6", "Table 7"):
         assert title in text
     assert "26.69" in text and "4.018" in text  # the paper's values beside ours
+    document = json.loads(json.dumps(rep.result_document(reduced)))
+    assert len(document["cells"]) == len(reduced.cells) and document["config"]["tables"] == [2, 3, 5, 6, 7]
 
 
 # --------------------------------------------------------------------------- CLI
