@@ -797,7 +797,16 @@ def _claim_velocity(cells: Sequence[DICell]) -> Claim | None:
     return _verdict("most sensitive speeds 61.56-72.36 km/h (30 % full-through)", len(best), failures)
 
 
+def _paper_noise_change(noise_percent: int) -> float:
+    """Largest relative change of the paper's own DI from Table 3 to Table 5 (10 %) or 6 (20 %)."""
+    paper = paper_di()
+    table = 5 if noise_percent == 10 else 6
+    return max(abs(value - paper[(3, "smooth", 0, "all", *rest)]) / paper[(3, "smooth", 0, "all", *rest)]
+               for (t, _, _, _, *rest), value in paper.items() if t == table)
+
+
 def _claim_noise(groups: Groups, noise_floor: dict[int, dict[str, float | None]]) -> list[Claim]:
+    """Section 4.5: noise changes DI no more than it changes the paper's own DI (23 % / 64 %)."""
     claims = []
     clean_table = groups_by_table(groups, 3)
     for noise in (10, 20):
@@ -813,7 +822,9 @@ def _claim_noise(groups: Groups, noise_floor: dict[int, dict[str, float | None]]
                 per_section.append(f"{section} mean {np.mean(changes):.0%} max {np.max(changes):.0%}")
                 worst = max(worst, float(np.max(changes)))
         floor = noise_floor.get(noise, {})
-        claims.append(Claim(f"{noise} % DAF noise changes DI only a little (< 50 %)", worst < 0.5,
+        limit = _paper_noise_change(noise)
+        claims.append(Claim(f"{noise} % DAF noise changes DI only a little (at most the paper's {limit:.0%})",
+                            worst <= limit,
                             "relative change of DI against Table 3: " + ", ".join(per_section) +
                             "; healthy against healthy, noise alone (independent draws): " +
                             ", ".join(f"{k} {_fmt(v)}" for k, v in floor.items())))
@@ -829,8 +840,8 @@ def check_claims(result: ReproductionResult) -> tuple[Claim, ...]:
     4. Sections (4.4): A the least sensitive, C the most (noise-free Tables 3-4).
     5. Roughness (4.4): DI smooth > class A > class B for most cells.
     6. Velocity (4.6): every section most sensitive at 61.56-72.36 km/h.
-    7. Noise (4.5): |DI(noise) - DI(no noise)| / DI(no noise) per section under 50 %, beside the
-       DI that noise alone gives the healthy bridge.
+    7. Noise (4.5): |DI(noise) - DI(no noise)| / DI(no noise) at most the paper's own largest
+       (23 % at 10 % noise, 64 % at 20 %), beside the DI noise alone gives the healthy bridge.
     """
     groups = _groups(result.cells)
     claims: list[Claim | None] = [_claim_loss(groups), _claim_extent(groups), _claim_f1(result.cells)]

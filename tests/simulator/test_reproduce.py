@@ -233,7 +233,8 @@ def test_claims_and_text_output(reduced):
         "DI(30 %) > DI(10 %)", "DI(full-through) > DI(part-through 1 and 2)", "DI change >> relative f1 change",
         "A is the least sensitive section", "C is the most sensitive section",
         "most sensitive speeds 61.56-72.36 km/h (30 % full-through)",
-        "10 % DAF noise changes DI only a little (< 50 %)", "20 % DAF noise changes DI only a little (< 50 %)"}
+        "10 % DAF noise changes DI only a little (at most the paper's 23%)",
+        "20 % DAF noise changes DI only a little (at most the paper's 64%)"}
     assert claims["DI change >> relative f1 change"].holds
     assert claims["A is the least sensitive section"].holds and claims["A is the least sensitive section"].detail == "6/6 hold"
     text = rep.format_result(reduced)
