@@ -298,11 +298,6 @@ class ReproductionConfig:
         return (self.speed_step_m_s, self.n_modes, self.road_seed, self.dt_s, self.damage_centre_x_m,
                 self.damage_shape)
 
-    def roads(self) -> tuple[str, ...]:
-        """Road classes the chosen tables need."""
-        needed = ["smooth"] if set(self.tables) & {3, 5, 6, 7} else []
-        return tuple(needed + (["A", "B"] if 4 in self.tables else []))
-
 
 def _scenario(config: ReproductionConfig, state: BridgeState, road_class: str) -> scen.Scenario:
     damage = None if state.extent is None else scen.DamageSpec(
@@ -352,16 +347,19 @@ class CrossingCache:
             self._f1_hz[state.key] = scen.build(_scenario(self.config, state, "smooth")).f1_hz()
         return self._f1_hz[state.key]
 
-    def n_missing(self, roads: Iterable[str]) -> int:
-        """Crossings still to simulate for every state on ``roads``."""
-        keys = {(s.key, road, int(k)) for s in STATES for road in roads for k in self.config.speed_indices()}
+    def n_missing(self, roads: Iterable[str], speed_indices: np.ndarray) -> int:
+        """Crossings still to simulate for every state on ``roads`` at speeds ``k * step``."""
+        keys = {(s.key, road, int(k)) for s in STATES for road in roads for k in speed_indices}
         return len(keys - self._daf.keys())
 
-    def pattern(self, state: BridgeState, road_class: str) -> np.ndarray:
-        """DAF-velocity pattern, shape (n_sensors, n_speeds) over ``config.speeds_m_s()``."""
+    def pattern(self, state: BridgeState, road_class: str, speed_indices: np.ndarray | None = None) -> np.ndarray:
+        """DAF-velocity pattern, shape (n_sensors, n_speeds), at the speeds ``k * step``.
+
+        ``speed_indices`` (the ``k``) default to those of the cache's config.
+        """
         built = scen.build(_scenario(self.config, state, road_class))
         columns = []
-        for k in self.config.speed_indices():
+        for k in self.config.speed_indices() if speed_indices is None else speed_indices:
             key = (state.key, road_class, int(k))
             if key not in self._daf:
                 self._daf[key] = self._crossing_daf(built, float(k * self.config.speed_step_m_s))
@@ -620,7 +618,8 @@ def reproduce(config: ReproductionConfig = ReproductionConfig(), progress: bool 
         cache = CrossingCache(config)
     elif cache.config.crossing_settings() != config.crossing_settings():
         raise ValueError("the cache was computed with other crossing settings")
-    n_missing = cache.n_missing(sorted({road for _, road, _, _ in plan}))
+    indices = config.speed_indices()
+    n_missing = cache.n_missing(sorted({road for _, road, _, _ in plan}), indices)
     cache.progress = ProgressBar(n_missing, enabled=progress) if n_missing else None
     crossings_before, lift_off_before = cache.n_crossings, cache.n_lift_off
     f1 = {s.key: cache.f1_hz(s) for s in STATES}
@@ -638,7 +637,7 @@ def reproduce(config: ReproductionConfig = ReproductionConfig(), progress: bool 
     excluded: dict[str, int] = {}
     for table, road, noise_percent, range_kmh in plan:
         level = noise_percent / 100.0
-        patterns = {s.key: cache.pattern(s, road) for s in STATES}
+        patterns = {s.key: cache.pattern(s, road, indices) for s in STATES}
         if level:
             noise_floor[noise_percent] = noise_alone_di(
                 patterns[HEALTHY.key], level, z[HEALTHY.key], z_healthy_again, cache.sensor_groups,

@@ -142,6 +142,10 @@ def test_each_crossing_is_simulated_once_and_reused():
                                                  speed_max_kmh=108.0, n_modes=3), cache=cache)
     assert again.n_crossings == 0
     assert again.cell(3, "C", 30, "full_through").di_percent == first.cell(3, "C", 30, "full_through").di_percent
+    # A narrower speed range on the same grid reuses the crossings too (18 and 24 m/s only).
+    narrow = rep.reproduce(rep.ReproductionConfig(tables=(3,), speed_step_m_s=6.0, speed_min_kmh=60.0,
+                                                  speed_max_kmh=90.0, n_modes=3), cache=cache)
+    assert narrow.n_crossings == 0 and narrow.cell(3, "A", 10, "full_through").n_bins == 2
     with pytest.raises(ValueError):
         rep.reproduce(rep.ReproductionConfig(tables=(3,), n_modes=4), cache=cache)
 
