@@ -16,7 +16,7 @@ from app.api.schemas.passages import BatchResult, PassageIn, PassageRead, Passag
 from app.config import Settings
 from app.db.engine import unit_of_work
 from app.services import ingestion as service
-from app.services.ingestion import IngestOutcome
+from app.services.ingestion import IngestOutcome, SensorCodeCache
 
 router = APIRouter(tags=["passages"])
 
@@ -31,12 +31,21 @@ _INGEST_DOC = {
 }
 
 
+def sensor_code_cache(request: Request) -> SensorCodeCache:
+    """The app's cache of sensor codes per bridge (made on first use)."""
+    state = request.app.state
+    cache = getattr(state, "sensor_code_cache", None)
+    if cache is None:
+        cache = state.sensor_code_cache = SensorCodeCache()
+    return cache
+
+
 def _ingest_and_commit(
-    factory: sessionmaker[Session], bridge_id: int, body: object, settings: Settings
+    factory: sessionmaker[Session], bridge_id: int, body: object, settings: Settings, cache: SensorCodeCache
 ) -> tuple[IngestOutcome, PassageRead]:
     # One transaction, committed before this returns, so before the response is sent.
     with unit_of_work(factory) as session:
-        outcome = service.ingest_passage(session, bridge_id, body, settings)
+        outcome = service.ingest_passage(session, bridge_id, body, settings, cache)
         read = service.read_outcome(session, outcome)
     return outcome, read
 
@@ -57,7 +66,7 @@ async def ingest_passage(bridge_id: BridgeId, body: JsonBody, request: Request) 
     """
     state = request.app.state
     outcome, read = await run_in_threadpool(
-        _ingest_and_commit, state.session_factory, bridge_id, body, state.settings
+        _ingest_and_commit, state.session_factory, bridge_id, body, state.settings, sensor_code_cache(request)
     )
     return JSONResponse(
         read.model_dump(mode="json"),
@@ -75,7 +84,7 @@ def ingest_batch(
     bridge_id: BridgeId, body: JsonBody, session: WriteSessionDep, settings: SettingsDep, request: Request
 ) -> BatchResult:
     """Accept up to ``SHM_MAX_BATCH_ITEMS`` passages; a result per item, in order (207-style)."""
-    results = service.ingest_batch(session, bridge_id, body, settings, request.url.path)
+    results = service.ingest_batch(session, bridge_id, body, settings, request.url.path, sensor_code_cache(request))
     return BatchResult(results=results)
 
 

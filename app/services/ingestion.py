@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import orjson
 from pydantic import ValidationError
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.api.schemas.common import MAX_REPORTED_ERRORS, invalid_input
@@ -35,6 +36,10 @@ from app.errors import Conflict, InvalidInput, NotFound, ProblemError, field_err
 from app.services.bridges import require_bridge
 
 TRACE_DTYPE = np.dtype("<f4")  # float32 little-endian, the storage format of PassageTrace
+
+
+class BridgeGone(NotFound):
+    """The bridge was removed between the sensor lookup and the insert."""
 
 
 def passage_location(passage_id: int) -> str:
@@ -217,7 +222,11 @@ def store_passage(session: Session, bridge_id: int, prepared: PreparedPassage, n
         status="queued",
         attempts=0,
     )
-    new_id = repo.insert_passage_if_new(session, values, prepared.sensor_codes, prepared.traces_f32)
+    try:
+        new_id = repo.insert_passage_if_new(session, values, prepared.sensor_codes, prepared.traces_f32)
+    except IntegrityError as exc:
+        # The vendor id cannot collide (ON CONFLICT DO NOTHING): only the bridge's foreign key.
+        raise BridgeGone(f"No bridge with id {bridge_id}.") from exc
     if new_id is not None:
         return IngestOutcome(passage=Passage(id=new_id, **values), created=True)
     # The vendor id exists (sent before, or by a concurrent copy that committed first).
@@ -249,18 +258,58 @@ def registered_codes(session: Session, bridge_id: int) -> list[str]:
     return codes
 
 
-def ingest_passage(session: Session, bridge_id: int, obj: Any, settings: Settings) -> IngestOutcome:
+class SensorCodeCache:
+    """Registered sensor codes per bridge, kept in the API process.
+
+    Looking them up was a sixth of the CPU of an ingest (measured, bench_ingest). Sensors are
+    fixed when a bridge is registered (no endpoint changes or removes them), so a cached list
+    cannot go stale through the API; should the bridge row vanish anyway, the passage insert
+    fails on its foreign key, the entry is dropped and the client gets a 404. Any future
+    endpoint that edits sensors must call `forget`.
+    """
+
+    def __init__(self, max_bridges: int = 10_000) -> None:
+        self.max_bridges = max_bridges
+        self._codes: dict[int, tuple[str, ...]] = {}
+
+    def get(self, session: Session, bridge_id: int) -> tuple[str, ...]:
+        codes = self._codes.get(bridge_id)
+        if codes is None:
+            codes = tuple(registered_codes(session, bridge_id))
+            if len(self._codes) >= self.max_bridges:
+                self._codes.clear()
+            self._codes[bridge_id] = codes
+        return codes
+
+    def forget(self, bridge_id: int) -> None:
+        self._codes.pop(bridge_id, None)
+
+
+def _codes_for(session: Session, bridge_id: int, cache: SensorCodeCache | None) -> Sequence[str]:
+    return registered_codes(session, bridge_id) if cache is None else cache.get(session, bridge_id)
+
+
+def ingest_passage(
+    session: Session, bridge_id: int, obj: Any, settings: Settings, cache: SensorCodeCache | None = None
+) -> IngestOutcome:
     """One passage: 404 unknown bridge, 422 bad input, 409 conflict, else stored or replayed."""
-    codes = registered_codes(session, bridge_id)
+    codes = _codes_for(session, bridge_id, cache)
     now = datetime.now(UTC)
-    return store_passage(session, bridge_id, prepare_passage(obj, codes, settings, now), now)
+    prepared = prepare_passage(obj, codes, settings, now)
+    try:
+        return store_passage(session, bridge_id, prepared, now)
+    except BridgeGone:
+        if cache is not None:
+            cache.forget(bridge_id)
+        raise
 
 
 def ingest_batch(
-    session: Session, bridge_id: int, obj: Any, settings: Settings, instance: str
+    session: Session, bridge_id: int, obj: Any, settings: Settings, instance: str,
+    cache: SensorCodeCache | None = None,
 ) -> list[BatchItemResult]:
     """Each item on its own (its own savepoint): one bad item never blocks the others."""
-    codes = registered_codes(session, bridge_id)
+    codes = _codes_for(session, bridge_id, cache)
     if not isinstance(obj, dict):
         raise InvalidInput(
             'A batch must be a JSON object {"passages": [...]}.',
@@ -285,6 +334,8 @@ def ingest_batch(
             with session.begin_nested():
                 outcome = store_passage(session, bridge_id, prepared, now)
         except ProblemError as exc:
+            if isinstance(exc, BridgeGone) and cache is not None:
+                cache.forget(bridge_id)
             results.append(BatchItemResult(index=index, status_code=exc.status, problem=_problem_dict(exc, instance)))
             continue
         passages.append((index, outcome.passage, outcome.created))

@@ -170,3 +170,22 @@ def test_passages_in_the_near_future_are_accepted(client: TestClient, bridge: di
     soon = datetime.now(UTC) + timedelta(seconds=60)
     assert post(client, bridge, passage_body("truck-10", soon, 20.0)).status_code == 202
     assert post(client, bridge, passage_body("truck-11", at(-86400 * 365), 20.0)).status_code == 202
+
+
+def test_passage_for_a_bridge_removed_behind_the_api_is_404_not_500(
+    client: TestClient, bridge: dict, database_url: str
+) -> None:
+    """The sensor codes are cached per bridge; the foreign key still catches a vanished bridge."""
+    from sqlalchemy import text
+
+    assert post(client, bridge, passage_body("before", MEASURED_AT, 20.0)).status_code == 202
+    engine = create_engine(database_url)
+    with engine.begin() as connection:
+        connection.execute(text("DELETE FROM passage_traces"))
+        connection.execute(text("DELETE FROM passages"))
+        connection.execute(text("DELETE FROM bridges"))
+    engine.dispose()
+    for _ in range(2):  # the first answer drops the cache entry, the second looks the bridge up
+        response = post(client, bridge, passage_body("after", MEASURED_AT, 20.0))
+        assert response.status_code == 404, response.text
+    assert count_rows(database_url) == (0, 0)

@@ -25,13 +25,48 @@ from app.db.models import Passage, PassageDaf, PassageTrace, Sensor
 _SENSOR_CODES = (
     select(Sensor.code).where(Sensor.bridge_id == bindparam("bridge_id")).order_by(Sensor.position)
 )
+_PASSAGES = Passage.__table__
+_TRACES = PassageTrace.__table__
 _INSERT_PASSAGE = {
-    name: dialect_insert(Passage.__table__)
+    name: dialect_insert(_PASSAGES)
     .on_conflict_do_nothing(index_elements=["bridge_id", "vendor_passage_id"])
-    .returning(Passage.__table__.c.id)
+    .returning(_PASSAGES.c.id)
     for name, dialect_insert in (("postgresql", postgresql.insert), ("sqlite", sqlite.insert))
 }
-_INSERT_TRACE = insert(PassageTrace.__table__)
+_INSERT_TRACE = insert(_TRACES)
+
+
+def _insert_passage_with_trace_pg() -> Any:
+    # PostgreSQL: passage and trace in ONE statement (a data-modifying CTE), one round trip
+    # fewer per passage; when the vendor id exists the CTE yields no row and neither is inserted.
+    columns = [c for c in _PASSAGES.c if c.name != "id" and c.name in _PASSAGE_VALUE_NAMES]
+    new_passage = (
+        postgresql.insert(_PASSAGES)
+        .values({c.name: bindparam(c.name, type_=c.type) for c in columns})
+        .on_conflict_do_nothing(index_elements=["bridge_id", "vendor_passage_id"])
+        .returning(_PASSAGES.c.id)
+        .cte("new_passage")
+    )
+    return (
+        insert(_TRACES)
+        .from_select(
+            ["passage_id", "sensor_codes", "strain_microstrain_f32"],
+            select(
+                new_passage.c.id,
+                bindparam("trace_sensor_codes", type_=_TRACES.c.sensor_codes.type),
+                bindparam("trace_f32", type_=_TRACES.c.strain_microstrain_f32.type),
+            ),
+        )
+        .returning(_TRACES.c.passage_id)
+    )
+
+
+_PASSAGE_VALUE_NAMES = frozenset({
+    "bridge_id", "vendor_passage_id", "body_sha256", "measured_at", "received_at", "speed_m_s",
+    "axle_weights_kn", "axle_spacings_m", "sampling_rate_hz", "n_samples", "missing_sensors",
+    "temperature_c", "lane", "multiple_presence", "status", "attempts",
+})
+_INSERT_PASSAGE_WITH_TRACE_PG = _insert_passage_with_trace_pg()
 
 
 def sensor_codes(session: Session, bridge_id: int) -> list[str]:
@@ -62,6 +97,12 @@ def insert_passage_if_new(
         float32 little-endian, row-major, shape (len(sensor_codes), n_samples).
     """
     connection = session.connection()
+    if connection.dialect.name == "postgresql" and set(values) == _PASSAGE_VALUE_NAMES:
+        row = connection.execute(
+            _INSERT_PASSAGE_WITH_TRACE_PG,
+            {**values, "trace_sensor_codes": list(sensor_codes), "trace_f32": traces_f32},
+        ).scalar_one_or_none()
+        return None if row is None else int(row)
     statement = _INSERT_PASSAGE[connection.dialect.name]
     passage_id = connection.execute(statement, values).scalar_one_or_none()
     if passage_id is None:
