@@ -11,7 +11,14 @@ from sqlalchemy.orm import Session
 
 from app.api.deps import SessionDep, SettingsDep, get_session
 from app.api.schemas.bridges import BridgeCreate, BridgeRead
-from app.api.schemas.common import Page, decode_cursor, encode_cursor, invalid_input
+from app.api.schemas.common import (
+    Page,
+    decode_cursor,
+    encode_cursor,
+    inline_json_schema,
+    invalid_input,
+    json_request_body,
+)
 from app.api.schemas.json_body import JsonBody
 from app.errors import InvalidInput, field_error
 from app.services import bridges as service
@@ -39,7 +46,10 @@ def validated_bridge(obj: object) -> BridgeCreate:
         raise invalid_input(exc) from None
 
 
-@router.post("", status_code=201, response_model=BridgeRead, responses={409: {}, 415: {}, 422: {}})
+@router.post(
+    "", status_code=201, response_model=BridgeRead, responses={409: {}, 415: {}, 422: {}},
+    openapi_extra=json_request_body(inline_json_schema(BridgeCreate)),
+)
 def create_bridge(body: JsonBody, session: WriteSessionDep, settings: SettingsDep) -> JSONResponse:
     """Register a bridge and its sensors (201 with a Location; 409 if the name is taken)."""
     bridge = service.create_bridge(session, validated_bridge(body), settings)

@@ -10,7 +10,14 @@ from sqlalchemy.orm import Session, sessionmaker
 from starlette.concurrency import run_in_threadpool
 from app.api.bridges import BridgeId, WriteSessionDep
 from app.api.deps import SessionDep, SettingsDep
-from app.api.schemas.common import Page, UtcDatetime, decode_cursor, encode_cursor
+from app.api.schemas.common import (
+    Page,
+    UtcDatetime,
+    decode_cursor,
+    encode_cursor,
+    inline_json_schema,
+    json_request_body,
+)
 from app.api.schemas.json_body import JsonBody
 from app.api.schemas.passages import BatchResult, PassageIn, PassageRead, PassageStatus
 from app.config import Settings
@@ -23,12 +30,13 @@ router = APIRouter(tags=["passages"])
 PassageId = Annotated[int, Path(ge=1, le=2**63 - 1)]
 MAX_PASSAGE_PAGE = 500
 
-_INGEST_DOC = {
-    "requestBody": {
-        "required": True,
-        "content": {"application/json": {"schema": PassageIn.model_json_schema()}},
-    }
-}
+_INGEST_DOC = json_request_body(inline_json_schema(PassageIn))
+_BATCH_DOC = json_request_body({
+    "type": "object",
+    "additionalProperties": False,
+    "required": ["passages"],
+    "properties": {"passages": {"type": "array", "minItems": 1, "items": inline_json_schema(PassageIn)}},
+})
 
 
 def sensor_code_cache(request: Request) -> SensorCodeCache:
@@ -79,6 +87,7 @@ async def ingest_passage(bridge_id: BridgeId, body: JsonBody, request: Request) 
     "/v1/bridges/{bridge_id}/passages/batch",
     response_model=BatchResult,
     responses={404: {}, 413: {}, 415: {}, 422: {}},
+    openapi_extra=_BATCH_DOC,
 )
 def ingest_batch(
     bridge_id: BridgeId, body: JsonBody, session: WriteSessionDep, settings: SettingsDep, request: Request

@@ -112,3 +112,12 @@ def test_vendor_json_media_type_is_accepted(client: TestClient) -> None:
         headers={"content-type": "application/vnd.shm+json; charset=utf-8"},
     )
     assert response.status_code == 201
+
+
+def test_openapi_documents_the_hand_read_bodies(client: TestClient) -> None:
+    document = client.get("/openapi.json").json()
+    bridge_schema = document["paths"]["/v1/bridges"]["post"]["requestBody"]["content"]["application/json"]["schema"]
+    assert bridge_schema["properties"]["sensors"]["items"]["properties"]["code"]["pattern"]
+    assert "$defs" not in str(document)
+    batch = document["paths"]["/v1/bridges/{bridge_id}/passages/batch"]["post"]["requestBody"]
+    assert "strain_microstrain" in batch["content"]["application/json"]["schema"]["properties"]["passages"]["items"]["properties"]

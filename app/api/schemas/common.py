@@ -113,3 +113,30 @@ def invalid_input(exc: ValidationError, prefix: tuple[str | int, ...] = ("body",
         errors=shown,
         error_count=total,
     )
+
+
+def inline_json_schema(model: type[BaseModel]) -> dict[str, Any]:
+    """The model's JSON schema with its ``$defs`` inlined, for a hand-written OpenAPI body.
+
+    Routes that read their body themselves (strict JSON, see json_body.py) describe it with
+    ``openapi_extra``; a ``#/$defs/...`` reference would not resolve inside the OpenAPI document.
+    """
+    schema = model.model_json_schema()
+    defs = schema.pop("$defs", {})
+
+    def resolve(node: Any) -> Any:
+        if isinstance(node, dict):
+            ref = node.get("$ref")
+            if isinstance(ref, str) and ref.startswith("#/$defs/"):
+                return resolve(defs[ref.removeprefix("#/$defs/")])
+            return {key: resolve(value) for key, value in node.items()}
+        if isinstance(node, list):
+            return [resolve(item) for item in node]
+        return node
+
+    return resolve(schema)
+
+
+def json_request_body(schema: dict[str, Any]) -> dict[str, Any]:
+    """``openapi_extra`` declaring a required JSON request body with `schema`."""
+    return {"requestBody": {"required": True, "content": {"application/json": {"schema": schema}}}}
