@@ -6,7 +6,7 @@
     shm-sim crossing [--scenario F] [--speed-m-s V] [--output P.json] [--truth T.json] [--json]
     shm-sim sweep    [--scenario F] --speed-min A --speed-max B --speed-step S [--format csv|json] [--output P]
     shm-sim feed     --url URL (--bridge-id N | --register) [--count K] [--rate R] [--speed-min A --speed-max B]
-    shm-sim reproduce [--tables 2,3,...] [--speed-step-m-s S] [--n-modes N] [--json] [--output P]
+    shm-sim reproduce [--tables 2,3,...] [--speed-step-m-s S] [--n-modes N] [--json | --markdown] [--output P]
 
 A scenario is a JSON file (see :mod:`simulator.scenario`); a bare name such as
 ``paper_healthy_20ms`` is looked up in ``simulator/scenarios``. Without
@@ -342,6 +342,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
               file=sys.stderr)
     if args.json:
         _emit(json.dumps(reproduce.result_document(result), indent=1), args.output)
+    elif args.markdown:
+        _emit(reproduce.format_markdown(result), args.output)
     else:
         _emit(reproduce.format_result(result), args.output)
     return 0
@@ -434,6 +436,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="leave out bins whose healthy |DAF - 1| is below this (service default 0.01; 0: none)")
     p.add_argument("--output", "-o", help="output file (default stdout)")
     p.add_argument("--json", action="store_true", help="JSON on stdout")
+    p.add_argument("--markdown", action="store_true", help="Markdown tables (as in docs/reproduction.md)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_reproduce)
     return parser

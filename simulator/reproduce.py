@@ -71,6 +71,7 @@ __all__ = [
     "add_daf_noise",
     "check_claims",
     "daf_pattern_noise",
+    "format_markdown",
     "format_result",
     "noise_alone_di",
     "paper_di",
@@ -907,6 +908,36 @@ def format_result(result: ReproductionResult) -> str:
         lines += ["", "Paper's claims on our figures:"]
         lines += [f"  [{'holds' if c.holds else 'FAILS'}] {c.claim}: {c.detail}" for c in claims]
     return "\n".join(lines) + "\n"
+
+
+def format_markdown(result: ReproductionResult) -> str:
+    """The tables as Markdown (docs/reproduction.md), ours beside the paper's, then the claims."""
+    lines: list[str] = []
+    if result.frequencies:
+        lines += ["### Table 2: first natural frequency", "",
+                  "| State | Loss | f1 ours (Hz) | paper | change ours (%) | paper (%) |", "|---|---|---|---|---|---|"]
+        lines += [f"| {r.state} | {r.loss_percent} % | {r.f1_hz:.4f} | {r.paper_f1_hz:.3f} | "
+                  f"{r.change_percent:+.2f} | {r.paper_change_percent:+.2f} |" for r in result.frequencies]
+    blocks: dict[tuple, list[DICell]] = {}
+    for c in result.cells:
+        blocks.setdefault((c.table, c.road_class, c.noise_percent, c.speed_range_kmh), []).append(c)
+    for (table, road, noise, label), cells in blocks.items():
+        title = _table_title(table, road, noise) + ("" if label == "all" else f", {label} km/h")
+        lines += ["", f"### {title}", "",
+                  "| Section | Loss | Full ours | paper | ratio | Part 1 ours | paper | ratio | Part 2 ours | paper | ratio |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for loss in LOSSES_PERCENT:
+            for section in SECTIONS:
+                row = f"| {section} | {loss} % |"
+                for extent in EXTENTS:
+                    c = next(x for x in cells if x.loss_percent == loss and x.section == section and x.extent == extent)
+                    row += f" {_fmt(c.di_percent)} | {c.paper_di_percent:.2f} | {_fmt(c.ratio)} |"
+                lines.append(row)
+    claims = check_claims(result)
+    if claims:
+        lines += ["", "### Paper's claims on our figures", ""]
+        lines += [f"- **{'holds' if c.holds else 'fails'}**: {c.claim}: {c.detail}" for c in claims]
+    return "\n".join(lines).lstrip("\n") + "\n"
 
 
 def result_document(result: ReproductionResult) -> dict[str, Any]:

@@ -245,6 +245,8 @@ def test_claims_and_text_output(reduced):
     for title in ("Table 2", "Table 3", "Table 5", "Table 6", "Table 7"):
         assert title in text
     assert "26.69" in text and "4.018" in text  # the paper's values beside ours
+    markdown = rep.format_markdown(reduced)
+    assert "| C | 30 % |" in markdown and "| 26.69 |" in markdown and "### Table 7" in markdown
     document = json.loads(json.dumps(rep.result_document(reduced)))
     assert len(document["cells"]) == len(reduced.cells) and document["config"]["tables"] == [2, 3, 5, 6, 7]
 
