@@ -3,8 +3,10 @@
 Starts one real uvicorn server process (``app.main:create_app --factory``, worker off) on
 127.0.0.1 and a free port, against a fresh PostgreSQL database that this script creates and
 migrates (falls back to SQLite, with a note, when PostgreSQL is unreachable). A client with a
-few concurrent connections (httpx, asyncio) posts N pre-serialised passages and reports
-passages/s and p50/p95 latency beside:
+few concurrent keep-alive connections (asyncio; a minimal HTTP/1.1 writer, since httpx's own
+CPU, ~2 ms per 370 KB post, is taken from the server on a 2-core machine; httpx also shown)
+posts N pre-serialised passages and reports passages/s, p50/p95 latency and CPU ms per
+passage of the server process and of the client, beside:
 
 * the target, 150 passages/s;
 * the same server on SQLite (a baseline measured in the same run);
@@ -48,7 +50,7 @@ from tests.synthetic import bridge_body, passage_body  # noqa: E402
 ADMIN_URL = os.environ.get("SHM_BENCH_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
 TARGET_PER_S = 150.0
 N_SAMPLES = 2000
-DECIMALS = 7  # ~400 KB bodies, as the issue states
+DECIMALS = 9  # ~400 KB bodies, as the issue states
 T0 = datetime(2026, 11, 1, tzinfo=UTC)
 
 
@@ -129,24 +131,78 @@ class Server:
             self.process.wait()
 
 
-async def post_all(base_url: str, path: str, bodies: list[bytes], concurrency: int) -> tuple[float, list[float], dict[int, int]]:
+class RawConnection:
+    """A minimal keep-alive HTTP/1.1 client on asyncio streams.
+
+    The bench shares two cores with the server; httpx spends ~2 ms of CPU per 370 KB post,
+    which the server then lacks. Writing pre-built bytes costs a tenth of that, so the
+    figures measure the server rather than the client (``--client httpx`` for comparison).
+    """
+
+    def __init__(self, host: str, port: int) -> None:
+        self.host, self.port = host, port
+        self.reader: asyncio.StreamReader | None = None
+        self.writer: asyncio.StreamWriter | None = None
+
+    async def post(self, path: str, body: bytes) -> int:
+        if self.writer is None:
+            self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
+        assert self.reader is not None
+        head = (
+            f"POST {path} HTTP/1.1\r\nHost: {self.host}:{self.port}\r\n"
+            f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n"
+        ).encode()
+        self.writer.write(head)
+        self.writer.write(body)
+        await self.writer.drain()
+        status = int((await self.reader.readline()).split()[1])
+        length, close = 0, False
+        while (line := await self.reader.readline()) not in (b"\r\n", b""):
+            name, _, value = line.decode("latin-1").partition(":")
+            if name.lower() == "content-length":
+                length = int(value)
+            elif name.lower() == "connection" and value.strip().lower() == "close":
+                close = True
+        await self.reader.readexactly(length)
+        if close:
+            await self.close()
+        return status
+
+    async def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+            await self.writer.wait_closed()
+        self.reader = self.writer = None
+
+
+async def post_all(
+    base_url: str, path: str, bodies: list[bytes], concurrency: int, client_kind: str = "raw"
+) -> tuple[float, list[float], dict[int, int]]:
     """Post every body with `concurrency` connections: (wall s, latencies s, status counts)."""
     queue: asyncio.Queue[bytes] = asyncio.Queue()
     for body in bodies:
         queue.put_nowait(body)
     latencies: list[float] = []
     statuses: dict[int, int] = {}
+    url = httpx.URL(base_url)
     limits = httpx.Limits(max_connections=concurrency, max_keepalive_connections=concurrency)
     headers = {"content-type": "application/json"}
     async with httpx.AsyncClient(base_url=base_url, limits=limits, timeout=60) as client:
 
         async def worker() -> None:
-            while not queue.empty():
-                body = queue.get_nowait()
-                started = time.perf_counter()
-                response = await client.post(path, content=body, headers=headers)
-                latencies.append(time.perf_counter() - started)
-                statuses[response.status_code] = statuses.get(response.status_code, 0) + 1
+            raw = RawConnection(url.host, url.port or 80)
+            try:
+                while not queue.empty():
+                    body = queue.get_nowait()
+                    started = time.perf_counter()
+                    if client_kind == "raw":
+                        status = await raw.post(path, body)
+                    else:
+                        status = (await client.post(path, content=body, headers=headers)).status_code
+                    latencies.append(time.perf_counter() - started)
+                    statuses[status] = statuses.get(status, 0) + 1
+            finally:
+                await raw.close()
 
         started = time.perf_counter()
         await asyncio.gather(*(worker() for _ in range(concurrency)))
@@ -155,7 +211,8 @@ async def post_all(base_url: str, path: str, bodies: list[bytes], concurrency: i
 
 
 def run_http(
-    label: str, database_url: str, n: int, concurrency: int, uvicorn_options: tuple[str, ...] = ()
+    label: str, database_url: str, n: int, concurrency: int, uvicorn_options: tuple[str, ...] = (),
+    client_kind: str = "raw",
 ) -> dict[str, float]:
     server = Server(database_url, uvicorn_options)
     try:
@@ -163,10 +220,10 @@ def run_http(
         bridge.raise_for_status()
         path = f"/v1/bridges/{bridge.json()['id']}/passages"
         warmup = build_bodies(20, f"warm-{label}")
-        asyncio.run(post_all(server.base_url, path, warmup, concurrency))
+        asyncio.run(post_all(server.base_url, path, warmup, concurrency, client_kind))
         bodies = build_bodies(n, label)
         cpu_before, client_before = server.cpu_s(), time.process_time()
-        wall, latencies, statuses = asyncio.run(post_all(server.base_url, path, bodies, concurrency))
+        wall, latencies, statuses = asyncio.run(post_all(server.base_url, path, bodies, concurrency, client_kind))
         server_cpu = server.cpu_s() - cpu_before
         client_cpu = time.process_time() - client_before
     finally:
@@ -246,6 +303,9 @@ def main() -> None:
         name, url = database
         try:
             rows.append(("PostgreSQL", run_http("pg", url, args.passages, args.concurrency)))
+            rows.append(("PostgreSQL, httpx", run_http(
+                "pg-httpx", url, args.passages, args.concurrency, client_kind="httpx"
+            )))
         finally:
             drop_postgres_database(name)
     if not args.skip_sqlite or database is None:
@@ -254,12 +314,12 @@ def main() -> None:
             upgrade_to_head(url)
             rows.append(("SQLite (baseline)", run_http("sqlite", url, args.passages, args.concurrency)))
 
-    print(f"{'database':<20}{'passages/s':>12}{'p50 ms':>10}{'p95 ms':>10}{'body KB':>10}"
+    print(f"{'database, client':<22}{'passages/s':>12}{'p50 ms':>10}{'p95 ms':>10}{'body KB':>10}"
           f"{'server CPU ms/passage':>24}{'client CPU ms/passage':>24}")
     for label, row in rows:
-        print(f"{label:<20}{row['per_s']:>12.1f}{row['p50_ms']:>10.1f}{row['p95_ms']:>10.1f}{row['body_kb']:>10.0f}"
+        print(f"{label:<22}{row['per_s']:>12.1f}{row['p50_ms']:>10.1f}{row['p95_ms']:>10.1f}{row['body_kb']:>10.0f}"
               f"{row['server_cpu_ms']:>24.2f}{row['client_cpu_ms']:>24.2f}")
-    print(f"{'target':<20}{TARGET_PER_S:>12.1f}")
+    print(f"{'target':<22}{TARGET_PER_S:>12.1f}")
     if database is None:
         print("note: measured on SQLite only; the target is stated for PostgreSQL")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Path, Query, Request
-from fastapi.responses import JSONResponse
+from fastapi.responses import Response
 from sqlalchemy.orm import Session, sessionmaker
 from starlette.concurrency import run_in_threadpool
 from app.api.bridges import BridgeId, WriteSessionDep
@@ -65,7 +65,7 @@ def _ingest_and_commit(
     responses={200: {"model": PassageRead}, 404: {}, 409: {}, 413: {}, 415: {}, 422: {}},
     openapi_extra=_INGEST_DOC,
 )
-async def ingest_passage(bridge_id: BridgeId, body: JsonBody, request: Request) -> JSONResponse:
+async def ingest_passage(bridge_id: BridgeId, body: JsonBody, request: Request) -> Response:
     """Accept one passage: 202 once it and its traces are committed, 200 for a retry.
 
     The hot path (150+ passages/s): the body is parsed on the event loop, then validation,
@@ -76,9 +76,10 @@ async def ingest_passage(bridge_id: BridgeId, body: JsonBody, request: Request) 
     outcome, read = await run_in_threadpool(
         _ingest_and_commit, state.session_factory, bridge_id, body, state.settings, sensor_code_cache(request)
     )
-    return JSONResponse(
-        read.model_dump(mode="json"),
+    return Response(
+        read.model_dump_json(),
         status_code=202 if outcome.created else 200,
+        media_type="application/json",
         headers={"Location": service.passage_location(read.id)},
     )
 
