@@ -268,3 +268,12 @@ def test_cli_reproduce_table3_text_with_progress(capsys):
     assert code == 0
     assert "Table 3: DI (%), smooth road" in out.out and "18.34" in out.out
     assert "done: 14" in out.err  # 7 states x the speeds 18 and 27 m/s (multiples of 9 in 60-108 km/h)
+
+
+def test_cli_reproduce_help_and_bad_tables(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["reproduce", "--help"])
+    assert exit_info.value.code == 0 and "usage: shm-sim reproduce" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["reproduce", "--tables", "1,8"])
+    assert exit_info.value.code == 2 and "--tables" in capsys.readouterr().err
