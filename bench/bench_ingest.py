@@ -36,16 +36,16 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import httpx  # noqa: E402
-import orjson  # noqa: E402
-from pydantic import BaseModel, ConfigDict  # noqa: E402
-from sqlalchemy import create_engine, text  # noqa: E402
+import httpx
+import orjson
+from pydantic import BaseModel, ConfigDict
+from sqlalchemy import create_engine, text
 
-from app.api.schemas.passages import PassageIn  # noqa: E402
-from app.config import Settings  # noqa: E402
-from app.db.migrate import upgrade_to_head  # noqa: E402
-from app.services.ingestion import prepare_passage  # noqa: E402
-from tests.synthetic import bridge_body, passage_body  # noqa: E402
+from app.api.schemas.passages import PassageIn
+from app.config import Settings
+from app.db.migrate import upgrade_to_head
+from app.services.ingestion import prepare_passage
+from tests.synthetic import bridge_body, passage_body
 
 ADMIN_URL = os.environ.get("SHM_BENCH_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
 TARGET_PER_S = 150.0

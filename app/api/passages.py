@@ -8,6 +8,7 @@ from fastapi import APIRouter, Path, Query, Request
 from fastapi.responses import Response
 from sqlalchemy.orm import Session, sessionmaker
 from starlette.concurrency import run_in_threadpool
+
 from app.api.bridges import BridgeId, WriteSessionDep
 from app.api.deps import SessionDep, SettingsDep
 from app.api.schemas.common import (

@@ -28,11 +28,24 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.api.schemas.common import MAX_REPORTED_ERRORS, invalid_input
-from app.api.schemas.passages import MAX_FUTURE_S, BatchIn, BatchItemResult, PassageIn, PassageRead
+from app.api.schemas.passages import (
+    MAX_FUTURE_S,
+    BatchIn,
+    BatchItemResult,
+    PassageIn,
+    PassageRead,
+)
 from app.config import Settings
 from app.db.models import Passage
 from app.db.repositories import passages as repo
-from app.errors import Conflict, InvalidInput, NotFound, ProblemError, field_error, problem_body
+from app.errors import (
+    Conflict,
+    InvalidInput,
+    NotFound,
+    ProblemError,
+    field_error,
+    problem_body,
+)
 from app.services.bridges import require_bridge
 
 TRACE_DTYPE = np.dtype("<f4")  # float32 little-endian, the storage format of PassageTrace
@@ -204,24 +217,24 @@ def prepare_passage(
 def store_passage(session: Session, bridge_id: int, prepared: PreparedPassage, now: datetime) -> IngestOutcome:
     """Insert a new passage (status queued) or answer for the one already stored under its id."""
     body = prepared.body
-    values = dict(
-        bridge_id=bridge_id,
-        vendor_passage_id=body.passage_id,
-        body_sha256=prepared.body_sha256,
-        measured_at=body.measured_at,
-        received_at=now,
-        speed_m_s=body.speed_m_s,
-        axle_weights_kn=list(body.axle_weights_kn),
-        axle_spacings_m=list(body.axle_spacings_m),
-        sampling_rate_hz=body.sampling_rate_hz,
-        n_samples=prepared.n_samples,
-        missing_sensors=list(prepared.missing_sensors),
-        temperature_c=body.temperature_c,
-        lane=body.lane,
-        multiple_presence=body.multiple_presence,
-        status="queued",
-        attempts=0,
-    )
+    values = {
+        "bridge_id": bridge_id,
+        "vendor_passage_id": body.passage_id,
+        "body_sha256": prepared.body_sha256,
+        "measured_at": body.measured_at,
+        "received_at": now,
+        "speed_m_s": body.speed_m_s,
+        "axle_weights_kn": list(body.axle_weights_kn),
+        "axle_spacings_m": list(body.axle_spacings_m),
+        "sampling_rate_hz": body.sampling_rate_hz,
+        "n_samples": prepared.n_samples,
+        "missing_sensors": list(prepared.missing_sensors),
+        "temperature_c": body.temperature_c,
+        "lane": body.lane,
+        "multiple_presence": body.multiple_presence,
+        "status": "queued",
+        "attempts": 0,
+    }
     try:
         new_id = repo.insert_passage_if_new(session, values, prepared.sensor_codes, prepared.traces_f32)
     except IntegrityError as exc:

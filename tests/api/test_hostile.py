@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from tests.api.helpers import MEASURED_AT
-from tests.synthetic import bridge_body, passage_body
+from tests.synthetic import passage_body
 
 WRONG_VALUES: list[object] = [
     None, True, 0, -1, 1.5, 10**30, -(10**30), "", "x" * 10_000, "🚚", [], [1, 2], {}, {"a": 1}, [[[]]],

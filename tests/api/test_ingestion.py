@@ -9,7 +9,7 @@ import numpy as np
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, select
 
-from app.db.models import Passage, PassageTrace
+from app.db.models import Passage
 from tests.api.helpers import MEASURED_AT, at, count_rows, stored_trace
 from tests.synthetic import SENSORS, passage_body
 

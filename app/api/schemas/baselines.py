@@ -5,9 +5,9 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated
 
-from pydantic import AwareDatetime, BaseModel, Field, StringConstraints
+from pydantic import BaseModel, Field, StringConstraints
 
-from app.api.schemas.common import RequestModel
+from app.api.schemas.common import RequestModel, UtcDatetime
 
 BaselineName = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=200)]
 VehicleClass = Annotated[str, StringConstraints(pattern=r"^[0-9]+(\+[0-9]+)*$", max_length=64)]
@@ -17,8 +17,8 @@ class BaselineCreate(RequestModel):
     """Build the healthy DAF-velocity pattern of [start, end) from its processed passages."""
 
     name: BaselineName
-    start: AwareDatetime = Field(strict=False, description="Period start, ISO 8601 with a zone.")
-    end: AwareDatetime = Field(strict=False, description="Period end (exclusive).")
+    start: UtcDatetime = Field(strict=False, description="Period start, ISO 8601 with a zone.")
+    end: UtcDatetime = Field(strict=False, description="Period end (exclusive).")
     vehicle_class: VehicleClass | None = Field(
         default=None, description='Axle-group pattern, e.g. "1+1+3"; default: the most frequent.'
     )

@@ -19,7 +19,6 @@ from sqlalchemy.orm import Session
 
 from app.db.models import Passage, PassageDaf, PassageTrace, Sensor
 
-
 # Statements built once: building one per request (``.values(**row)``) costs more CPU than
 # the round trip itself; with bound parameters SQLAlchemy compiles each once and caches it.
 _SENSOR_CODES = (
