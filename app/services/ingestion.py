@@ -1,14 +1,16 @@
 """Ingestion of vendor passages: validate, tell a retry from a conflict, store passage + trace.
 
 The order matters for "nothing stored on bad input": every check runs before the first
-insert, and the passage row and its trace row are inserted in one savepoint, so an item
-either lands whole or not at all. The caller's unit of work commits (before the 202 is sent).
+insert, and the passage row and its trace row go into the caller's transaction together (one
+statement on PostgreSQL; a batch item in its own savepoint), so a passage lands whole or not at
+all. The caller's unit of work commits, before the 202 is sent.
 
 Idempotency: the SHA-256 of a canonical form of the *validated* body (keys sorted, the time in
 UTC, defaults filled in, floats as parsed) is stored with the passage. The same
 ``passage_id`` with the same digest is a retry (200, the stored passage); with another digest a
-conflict (409). The unique constraint (bridge_id, vendor_passage_id) is the last guard when two
-copies race: the loser's insert fails, it re-reads the winner and answers as for a retry.
+conflict (409). The unique constraint (bridge_id, vendor_passage_id) is the guard when two
+copies race: the insert is ``ON CONFLICT DO NOTHING``, so the second copy waits for the first
+copy's transaction, inserts nothing, re-reads the winner and answers as for a retry (or 409).
 """
 
 from __future__ import annotations
