@@ -69,7 +69,10 @@ def test_retry_with_same_body_is_200_same_passage_and_stores_nothing_twice(
     body = passage_body("truck-4", MEASURED_AT, 21.0)
     first = post(client, bridge, body)
     # Equal after validation: the same instant in another zone, defaults spelt out.
-    retry_body = body | {"measured_at": "2026-12-01T03:15:02.120-05:00", "multiple_presence": False}
+    retry_body = body | {
+        "measured_at": "2026-12-01T03:15:02.120-05:00", "multiple_presence": False, "speed_m_s": 21,
+    }
+    retry_body = dict(reversed(list(retry_body.items())))  # key order is not part of the body
     retry = post(client, bridge, retry_body)
     assert (first.status_code, retry.status_code) == (202, 200)
     assert retry.json()["id"] == first.json()["id"]
