@@ -66,9 +66,20 @@ def cmd_worker(args: argparse.Namespace, settings: Settings) -> int:
 
 
 def cmd_reprocess(args: argparse.Namespace, settings: Settings) -> int:
-    from app.services.reprocess import reprocess_bridge
+    from app.db.engine import build_engine, session_factory
+    from app.errors import ProblemError
+    from app.worker.reprocess import reprocess_bridge
 
-    report = reprocess_bridge(settings, args.bridge, f1_hz=args.f1_hz, progress=not args.quiet)
+    engine = build_engine(settings.database_url)
+    try:
+        report = reprocess_bridge(
+            session_factory(engine), settings, args.bridge, f1_hz=args.f1_hz, progress=not args.quiet
+        )
+    except ProblemError as exc:
+        print(f"shm reprocess: {exc.detail}", file=sys.stderr)
+        return 2
+    finally:
+        engine.dispose()
     print(report.summary())
     return 0 if report.ok else 1
 

@@ -15,11 +15,11 @@ from app.api.schemas.baselines import BaselineCreate, BaselineDetail, BaselineRe
 from app.api.schemas.common import Page, decode_cursor, encode_cursor, invalid_input
 from app.api.schemas.json_body import JsonBody
 from app.db.models import Baseline
-from app.errors import Conflict, InvalidInput, field_error
+from app.errors import InvalidInput, field_error
 from app.services import views
 from app.services.baselines import activate_baseline, create_baseline
 from app.services.bridges import require_bridge
-from app.worker.loop import utc_now
+from app.clock import utc_now
 
 router = APIRouter(prefix="/v1/bridges/{bridge_id}/baselines", tags=["baselines"])
 
@@ -44,32 +44,17 @@ def _validated(body: object) -> BaselineCreate:
 def post_baseline(
     bridge_id: BridgeId, body: JsonBody, session: WriteSessionDep, settings: SettingsDep
 ) -> JSONResponse:
-    """Build a baseline (201). The same request again answers 200 with the same baseline."""
+    """Build a baseline (201). The same request again answers 200 with the same baseline;
+    409 while passages of the period still wait for the worker, or for a name already used."""
     request = _validated(body)
     bridge = require_bridge(session, bridge_id)
-    existing = session.scalar(
-        select(Baseline).where(Baseline.bridge_id == bridge_id, Baseline.name == request.name)
-    )
-    if existing is not None:
-        same = (existing.period_start == request.start and existing.period_end == request.end
-                and request.vehicle_class in (None, existing.vehicle_class))
-        if not same:
-            raise Conflict(
-                f"Bridge {bridge_id} already has a different baseline named {request.name!r}.",
-                existing_id=existing.id, existing=_location(bridge_id, existing.id),
-            )
-        if request.activate and bridge.active_baseline_id != existing.id:
-            activate_baseline(session, bridge, existing, utc_now())
-        read = views.baseline_read(session, bridge, existing)
-        return JSONResponse(read.model_dump(mode="json"), status_code=200,
-                            headers={"Location": _location(bridge_id, existing.id)})
-    baseline = create_baseline(
+    baseline, created = create_baseline(
         session, bridge, name=request.name, start=request.start, end=request.end,
         vehicle_class=request.vehicle_class, activate=request.activate,
         include_multiple_presence=settings.include_multiple_presence, now=utc_now(),
     )
     read = views.baseline_read(session, bridge, baseline)
-    return JSONResponse(read.model_dump(mode="json"), status_code=201,
+    return JSONResponse(read.model_dump(mode="json"), status_code=201 if created else 200,
                         headers={"Location": _location(bridge_id, baseline.id)})
 
 

@@ -6,11 +6,11 @@ from datetime import datetime
 from typing import Annotated
 
 from fastapi import APIRouter, Query
-from pydantic import AwareDatetime
 
 from app.api.bridges import BridgeId
 from app.api.deps import SessionDep
 from app.api.schemas.baselines import VehicleClass
+from app.api.schemas.common import UtcDatetime
 from app.api.schemas.damage import DafPattern, DamageIndexPage
 from app.db.repositories.windows import windows_between
 from app.errors import InvalidInput, field_error
@@ -21,8 +21,8 @@ router = APIRouter(prefix="/v1/bridges/{bridge_id}", tags=["damage index"])
 
 MAX_WINDOWS_PAGE = 2000
 
-Start = Annotated[AwareDatetime | None, Query(description="ISO 8601 with a zone; inclusive.")]
-End = Annotated[AwareDatetime | None, Query(description="ISO 8601 with a zone; exclusive.")]
+Start = Annotated[UtcDatetime | None, Query(description="ISO 8601 with a zone; inclusive.")]
+End = Annotated[UtcDatetime | None, Query(description="ISO 8601 with a zone; exclusive.")]
 
 
 def _check_period(start: datetime | None, end: datetime | None) -> None:
@@ -38,7 +38,7 @@ def damage_index(
     start: Start = None,
     end: End = None,
     limit: Annotated[int, Query(ge=1, le=MAX_WINDOWS_PAGE)] = 400,
-    cursor: Annotated[AwareDatetime | None, Query(description="`next` of the previous page.")] = None,
+    cursor: Annotated[UtcDatetime | None, Query(description="`next` of the previous page.")] = None,
 ) -> DamageIndexPage:
     """Stored DI windows overlapping [start, end), oldest first, with the baseline used."""
     _check_period(start, end)

@@ -200,6 +200,10 @@ class Baseline(Base):
     period_end: Mapped[datetime] = mapped_column(UTCDateTime)
     vehicle_class: Mapped[str] = mapped_column(String(64))
     n_passages: Mapped[int] = mapped_column(Integer)
+    built_through_passage_id: Mapped[int | None] = mapped_column(
+        BigInteger, nullable=True,
+        doc="Largest passage id it was built from: a rebuild takes the same passages, not late ones.",
+    )
     created_at: Mapped[datetime] = mapped_column(UTCDateTime)
 
     bins: Mapped[list[BaselineBin]] = relationship(

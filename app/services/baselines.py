@@ -5,27 +5,29 @@ from __future__ import annotations
 from datetime import datetime
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.analysis.damage_index import mean_and_std_from_sums
-from app.db.models import Baseline, BaselineBin, Bridge, DamageWindow
+from app.db.models import Baseline, BaselineBin, Bridge
 from app.db.repositories.baselines import (
+    baseline_named,
     class_counts,
     count_passages,
     daf_sums_by_cell,
+    last_processed_id,
     replace_bins,
+    unfinished_in_period,
 )
+from app.db.repositories.windows import lock_bridge_and_windows
 from app.errors import Conflict, InvalidInput, field_error
 from app.services.damage_index import refresh_windows
 
 
-def _bins_for_period(
-    session: Session, bridge: Bridge, baseline: Baseline, include_multiple_presence: bool
-) -> list[BaselineBin]:
+def _bins_for(session: Session, baseline: Baseline, include_multiple_presence: bool) -> list[BaselineBin]:
     sums = daf_sums_by_cell(
-        session, bridge.id, baseline.period_start, baseline.period_end,
-        baseline.vehicle_class, include_multiple_presence,
+        session, baseline.bridge_id, baseline.period_start, baseline.period_end,
+        baseline.vehicle_class, include_multiple_presence, baseline.built_through_passage_id,
     )
     if not sums:
         return []
@@ -55,10 +57,23 @@ def _choose_class(
     if vehicle_class not in dict(counts):
         found = ", ".join(f"{name} ({n})" for name, n in counts)
         raise InvalidInput(
-            f"No processed passage of class {vehicle_class!r} in the period; found: {found}.",
+            f"No processed passage of the requested class in the period; found: {found}.",
             errors=[field_error(["body", "vehicle_class"], "no passage of this class in the period", "empty_class")],
         )
     return vehicle_class
+
+
+def is_same_request(baseline: Baseline, start: datetime, end: datetime, vehicle_class: str | None) -> bool:
+    """Whether a request names this baseline again (a client's retry), not a new one."""
+    return (baseline.period_start == start and baseline.period_end == end
+            and vehicle_class in (None, baseline.vehicle_class))
+
+
+def _name_taken(bridge_id: int, existing_id: int) -> Conflict:
+    return Conflict(
+        f"Bridge {bridge_id} already has a different baseline of that name (id {existing_id}).",
+        existing_id=existing_id, existing=f"/v1/bridges/{bridge_id}/baselines/{existing_id}",
+    )
 
 
 def create_baseline(
@@ -72,63 +87,71 @@ def create_baseline(
     activate: bool,
     include_multiple_presence: bool,
     now: datetime,
-) -> Baseline:
-    """Build (and optionally activate) a baseline from the processed passages in [start, end)."""
+) -> tuple[Baseline, bool]:
+    """Build (and optionally activate) a baseline from the processed passages in [start, end).
+
+    Returns the baseline and whether it is new; the same request again returns the
+    stored one. A period with passages still waiting for the worker is refused: the
+    baseline would silently miss them.
+    """
     if not start < end:
         raise InvalidInput(
             "start must be before end.",
             errors=[field_error(["body", "end"], "end must be after start", "period_order")],
         )
-    existing = session.scalar(
-        select(Baseline.id).where(Baseline.bridge_id == bridge.id, Baseline.name == name)
-    )
+    existing = baseline_named(session, bridge.id, name)
     if existing is not None:
+        if not is_same_request(existing, start, end, vehicle_class):
+            raise _name_taken(bridge.id, existing.id)
+        if activate and bridge.active_baseline_id != existing.id:
+            activate_baseline(session, bridge, existing, now)
+        return existing, False
+    waiting = unfinished_in_period(session, bridge.id, start, end)
+    if waiting:
         raise Conflict(
-            f"Bridge {bridge.id} already has a baseline named {name!r} (id {existing}).",
-            existing_id=existing,
+            f"{waiting} passage(s) of the period are still waiting to be processed; "
+            "build the baseline once they are (GET /v1/bridges/{id}/passages?status=queued).",
+            headers={"Retry-After": "5"}, unprocessed=waiting,
         )
     chosen = _choose_class(session, bridge, start, end, vehicle_class, include_multiple_presence)
     baseline = Baseline(
-        bridge_id=bridge.id, name=name, period_start=start, period_end=end,
-        vehicle_class=chosen, created_at=now,
+        bridge_id=bridge.id, name=name, period_start=start, period_end=end, vehicle_class=chosen,
+        created_at=now,
+        built_through_passage_id=last_processed_id(
+            session, bridge.id, start, end, chosen, include_multiple_presence),
         n_passages=count_passages(session, bridge.id, start, end, chosen, include_multiple_presence),
     )
-    session.add(baseline)
-    session.flush()
-    session.add_all(_bins_for_period(session, bridge, baseline, include_multiple_presence))
+    try:
+        with session.begin_nested():  # a concurrent request may take the name first
+            session.add(baseline)
+            session.flush()
+    except IntegrityError:
+        raced = baseline_named(session, bridge.id, name)
+        if raced is None:
+            raise
+        if not is_same_request(raced, start, end, vehicle_class):
+            raise _name_taken(bridge.id, raced.id) from None
+        return raced, False
+    session.add_all(_bins_for(session, baseline, include_multiple_presence))
     session.flush()
     if activate:
         activate_baseline(session, bridge, baseline, now)
-    return baseline
+    return baseline, True
 
 
-def rebuild_bins(
-    session: Session, bridge: Bridge, baseline: Baseline, include_multiple_presence: bool
-) -> None:
-    """Recompute a baseline's bins from the current DAF rows (after a re-processing)."""
-    bins = _bins_for_period(session, bridge, baseline, include_multiple_presence)
-    replace_bins(session, baseline.id, bins)
+def rebuild_bins(session: Session, baseline: Baseline, include_multiple_presence: bool) -> None:
+    """Recompute a baseline's bins from the current DAF rows of its own passages."""
+    replace_bins(session, baseline.id, _bins_for(session, baseline, include_multiple_presence))
     baseline.n_passages = count_passages(
-        session, bridge.id, baseline.period_start, baseline.period_end,
-        baseline.vehicle_class, include_multiple_presence,
+        session, baseline.bridge_id, baseline.period_start, baseline.period_end,
+        baseline.vehicle_class, include_multiple_presence, baseline.built_through_passage_id,
     )
     session.flush()
-
-
-def lock_bridge_windows(session: Session, bridge: Bridge) -> None:
-    """Lock the bridge row, then all its windows in key order (the workers' order)."""
-    session.execute(select(Bridge.id).where(Bridge.id == bridge.id).with_for_update())
-    session.execute(
-        select(DamageWindow.window_start)
-        .where(DamageWindow.bridge_id == bridge.id)
-        .order_by(DamageWindow.window_start)
-        .with_for_update()
-    ).all()
 
 
 def activate_baseline(session: Session, bridge: Bridge, baseline: Baseline, now: datetime) -> None:
     """Make ``baseline`` the active one and recompute every stored window's DI."""
-    lock_bridge_windows(session, bridge)
+    lock_bridge_and_windows(session, bridge.id)
     bridge.active_baseline_id = baseline.id
     session.flush()
     refresh_windows(session, bridge, None, now)

@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import logging
 import threading
-import time
 import uuid
 from dataclasses import dataclass
-from datetime import datetime, timezone
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.clock import database_now, utc_now
 from app.config import Settings
 from app.db.engine import unit_of_work
 from app.db.repositories.queue import claim_passages
@@ -27,10 +26,6 @@ from app.worker.processing import (
 )
 
 logger = logging.getLogger(__name__)
-
-
-def utc_now() -> datetime:
-    return datetime.now(timezone.utc)
 
 
 @dataclass(frozen=True)
@@ -59,7 +54,7 @@ class Worker:
                 limit=self.settings.worker_batch_size,
                 lease_s=self.settings.worker_lease_s,
                 max_attempts=self.settings.worker_max_attempts,
-                now=utc_now(),
+                now=database_now(session),
                 bridge_id=self.bridge_id,
             )
 
@@ -99,7 +94,10 @@ class Worker:
                 with unit_of_work(self.factory) as session:
                     written += len(write_results(session, [result], self.token, utc_now()))
             except Exception as exc:
-                failures = [*failures, Failure(result.passage_id, f"storing results failed: {exc}")]
+                # The reason reaches the vendor through GET /v1/passages: name the kind of
+                # failure, keep the database's own message in the log only.
+                logger.exception("storing one passage's results failed", extra={"passage_id": result.passage_id})
+                failures = [*failures, Failure(result.passage_id, f"storing results failed ({type(exc).__name__})")]
         with unit_of_work(self.factory) as session:
             record_failures(session, failures, self.token, self.settings.worker_max_attempts)
         return written
@@ -137,12 +135,3 @@ def start_worker_thread(factory: sessionmaker[Session], settings: Settings) -> t
     thread = threading.Thread(target=worker.run_forever, args=(stop,), name="shm-worker", daemon=True)
     thread.start()
     return thread, stop
-
-
-def wait_until(predicate, timeout_s: float, poll_s: float = 0.05) -> bool:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(poll_s)
-    return predicate()

@@ -29,6 +29,7 @@ from app.db.repositories.windows import (
     add_passage_counts,
     add_to_accumulators,
     lock_windows,
+    share_bridges,
 )
 from app.services.damage_index import refresh_windows
 from app.services.windows import window_bounds
@@ -142,6 +143,7 @@ def write_results(
     session: Session, results: Sequence[AnalysedPassage], token: str, now: datetime
 ) -> list[int]:
     """Store a batch of results in the caller's transaction; return the ids written."""
+    share_bridges(session, {r.bridge_id for r in results})
     still_ours = set(lock_still_claimed(session, [r.passage_id for r in results], token))
     results = [r for r in results if r.passage_id in still_ours]
     if not results:

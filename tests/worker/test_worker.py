@@ -12,7 +12,8 @@ from app.db.engine import build_engine, session_factory, unit_of_work
 from app.db.models import Bridge, DamageWindow, Passage, PassageDaf, WindowAccumulator
 from app.services.baselines import create_baseline
 from app.services.windows import window_bounds
-from app.worker.loop import Worker, utc_now
+from app.clock import utc_now
+from app.worker.loop import Worker
 from tests.factories import T0, fleet, make_bridge
 from tests.scratch import di_from_scratch
 
@@ -42,7 +43,7 @@ def test_baseline_then_damage_raises_di_and_stored_equals_scratch(factory, datab
 
     with unit_of_work(factory) as session:
         bridge = session.get(Bridge, bridge_id)
-        baseline = create_baseline(
+        baseline, _ = create_baseline(
             session, bridge, name="healthy", start=T0, end=T0 + 3 * DAY, vehicle_class=None,
             activate=True, include_multiple_presence=False, now=utc_now(),
         )
@@ -121,7 +122,8 @@ def test_failing_passage_is_retried_then_rejected_without_blocking(factory, data
 
 
 def test_reprocess_rebuilds_the_stored_di(factory, database_url: str) -> None:
-    from app.services.reprocess import reprocess_bridge, stored_di
+    from app.db.repositories.derived import stored_di
+    from app.worker.reprocess import reprocess_bridge
 
     with unit_of_work(factory) as session:
         bridge = make_bridge(session)
@@ -138,7 +140,7 @@ def test_reprocess_rebuilds_the_stored_di(factory, database_url: str) -> None:
         before = stored_di(session, bridge_id)
     assert len(before) == 3 and all(v is not None for v in before.values())
 
-    report = reprocess_bridge(settings, bridge_id, progress=False)
+    report = reprocess_bridge(factory, settings, bridge_id, progress=False)
     assert report.ok and report.processed == 90
     with unit_of_work(factory) as session:
         after = stored_di(session, bridge_id)
@@ -147,7 +149,7 @@ def test_reprocess_rebuilds_the_stored_di(factory, database_url: str) -> None:
         assert after[start] == pytest.approx(before[start], rel=1e-9)
 
     # A changed f1 changes the filter span, hence the DAFs and the DI.
-    changed = reprocess_bridge(settings, bridge_id, f1_hz=3.9, progress=False)
+    changed = reprocess_bridge(factory, settings, bridge_id, f1_hz=3.9, progress=False)
     assert changed.ok and changed.max_di_change_percent > 0
     with unit_of_work(factory) as session:
         spans = set(session.scalars(select(Passage.filter_span_samples)))

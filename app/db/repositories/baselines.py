@@ -29,7 +29,10 @@ def baseline_cells(session: Session, baseline_id: int) -> list:
     ))
 
 
-def _counted_passages(bridge_id: int, start: datetime, end: datetime, include_multiple_presence: bool):  # type: ignore[no-untyped-def]
+def _counted_passages(  # type: ignore[no-untyped-def]
+    bridge_id: int, start: datetime, end: datetime, include_multiple_presence: bool,
+    through_id: int | None = None,
+):
     condition = and_(
         Passage.bridge_id == bridge_id,
         Passage.status == "processed",
@@ -38,7 +41,33 @@ def _counted_passages(bridge_id: int, start: datetime, end: datetime, include_mu
     )
     if not include_multiple_presence:
         condition = and_(condition, Passage.multiple_presence.is_(False))
+    if through_id is not None:
+        condition = and_(condition, Passage.id <= through_id)
     return condition
+
+
+def unfinished_in_period(session: Session, bridge_id: int, start: datetime, end: datetime) -> int:
+    """Passages of the period still queued or processing: a baseline would miss them."""
+    stmt = select(func.count()).select_from(Passage).where(
+        Passage.bridge_id == bridge_id, Passage.status.in_(("queued", "processing")),
+        Passage.measured_at >= start, Passage.measured_at < end,
+    )
+    return int(session.scalar(stmt) or 0)
+
+
+def last_processed_id(
+    session: Session, bridge_id: int, start: datetime, end: datetime, vehicle_class: str,
+    include_multiple_presence: bool,
+) -> int | None:
+    stmt = select(func.max(Passage.id)).where(
+        _counted_passages(bridge_id, start, end, include_multiple_presence),
+        Passage.vehicle_class == vehicle_class,
+    )
+    return session.scalar(stmt)
+
+
+def baseline_named(session: Session, bridge_id: int, name: str) -> Baseline | None:
+    return session.scalar(select(Baseline).where(Baseline.bridge_id == bridge_id, Baseline.name == name))
 
 
 def class_counts(
@@ -61,6 +90,7 @@ def daf_sums_by_cell(
     end: datetime,
     vehicle_class: str,
     include_multiple_presence: bool,
+    through_id: int | None = None,
 ) -> list[tuple[int, int, int, float, float]]:
     """(sensor_id, velocity_bin, count, sum, sum of squares) of DAF over a period.
 
@@ -77,7 +107,7 @@ def daf_sums_by_cell(
         )
         .join(Passage, Passage.id == PassageDaf.passage_id)
         .where(
-            _counted_passages(bridge_id, start, end, include_multiple_presence),
+            _counted_passages(bridge_id, start, end, include_multiple_presence, through_id),
             Passage.vehicle_class == vehicle_class,
             PassageDaf.daf.is_not(None),
         )
@@ -90,10 +120,10 @@ def daf_sums_by_cell(
 
 def count_passages(
     session: Session, bridge_id: int, start: datetime, end: datetime, vehicle_class: str,
-    include_multiple_presence: bool,
+    include_multiple_presence: bool, through_id: int | None = None,
 ) -> int:
     stmt = select(func.count()).select_from(Passage).where(
-        _counted_passages(bridge_id, start, end, include_multiple_presence),
+        _counted_passages(bridge_id, start, end, include_multiple_presence, through_id),
         Passage.vehicle_class == vehicle_class,
     )
     return int(session.scalar(stmt) or 0)

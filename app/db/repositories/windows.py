@@ -10,7 +10,7 @@ from sqlalchemy import delete, select, text, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
-from app.db.models import DamageWindow, WindowAccumulator
+from app.db.models import Bridge, DamageWindow, WindowAccumulator
 
 
 @dataclass(frozen=True)
@@ -27,6 +27,31 @@ CellKey = tuple[datetime, str, int, int]  # window_start, vehicle_class, sensor_
 
 def _insert(session: Session):  # type: ignore[no-untyped-def]
     return postgresql.insert if session.get_bind().dialect.name == "postgresql" else sqlite.insert
+
+
+def share_bridges(session: Session, bridge_ids: Iterable[int]) -> None:
+    """Hold the bridges' rows in share mode for this transaction (workers' first lock).
+
+    Every writer locks in one order, bridge -> passages -> windows: workers share the
+    bridge row, while a baseline activation or a re-processing takes it exclusively,
+    so they serialise against workers instead of deadlocking with them (the foreign
+    key checks of a worker's inserts would otherwise take the bridge row last).
+    """
+    session.execute(
+        select(Bridge.id).where(Bridge.id.in_(sorted(set(bridge_ids)))).order_by(Bridge.id)
+        .with_for_update(read=True)
+    ).all()
+
+
+def lock_bridge_and_windows(session: Session, bridge_id: int) -> None:
+    """Lock the bridge row exclusively, then all its windows in key order."""
+    session.execute(select(Bridge.id).where(Bridge.id == bridge_id).with_for_update()).all()
+    session.execute(
+        select(DamageWindow.window_start)
+        .where(DamageWindow.bridge_id == bridge_id)
+        .order_by(DamageWindow.window_start)
+        .with_for_update()
+    ).all()
 
 
 def lock_windows(
