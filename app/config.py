@@ -22,12 +22,18 @@ class Settings(BaseSettings):
         default=f"sqlite:///{Path('var/shm.sqlite3').as_posix()}",
         description="SQLAlchemy URL; SQLite file by default, postgresql+psycopg://... in production.",
     )
+    sqlite_busy_timeout_ms: int = Field(
+        default=30_000, ge=0, description="How long a SQLite writer waits for the lock before a 503.",
+    )
     log_level: str = "INFO"
     log_json: bool = Field(default=True, description="One JSON object per log line.")
 
     # Ingestion limits: stated in the README and in every 413/422 that enforces them.
     max_body_bytes: int = Field(default=16 * MIB, gt=0)
-    max_batch_body_bytes: int = Field(default=256 * MIB, gt=0)
+    max_batch_body_bytes: int = Field(
+        default=64 * MIB, gt=0,
+        description="100 passages of 15 x 2,000 samples are about 40 MiB of JSON; parsing takes ~7x the body in memory.",
+    )
     max_batch_items: int = Field(default=100, gt=0, le=1000)
     max_samples_per_trace: int = Field(default=65_536, gt=0)
 

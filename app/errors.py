@@ -14,6 +14,8 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import TimeoutError as PoolTimeout
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 PROBLEM_JSON = "application/problem+json"
@@ -136,6 +138,18 @@ def install_problem_handlers(app: FastAPI) -> None:
         return problem_response(
             exc.status_code, slug, str(exc.detail), str(exc.detail), str(request.url.path),
             headers=getattr(exc, "headers", None),
+        )
+
+    @app.exception_handler(OperationalError)
+    @app.exception_handler(PoolTimeout)
+    async def _database_unavailable(request: Request, exc: Exception) -> JSONResponse:
+        # Locked (SQLite busy past its timeout), deadlock victim, connection lost, pool
+        # exhausted: nothing was stored, and the same request later will work.
+        logger.warning("database unavailable", extra={"path": request.url.path, "error": type(exc).__name__})
+        return problem_response(
+            503, ServiceUnavailable.slug, ServiceUnavailable.title,
+            "The database is busy or unreachable; nothing was stored. Retry shortly.",
+            str(request.url.path), headers={"Retry-After": "5"},
         )
 
     @app.exception_handler(Exception)

@@ -39,7 +39,7 @@ def create_app(settings: Settings | None = None, *, run_worker: bool = False) ->
         description="Truck passages in, dynamic amplification factors and damage index out.",
         lifespan=lifespan,
     )
-    engine = build_engine(settings.database_url)
+    engine = build_engine(settings.database_url, sqlite_busy_timeout_ms=settings.sqlite_busy_timeout_ms)
     app.state.settings = settings
     app.state.engine = engine
     app.state.session_factory = session_factory(engine)

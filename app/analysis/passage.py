@@ -79,7 +79,8 @@ def analyse_passage(
     Raises
     ------
     ValueError
-        On a record that is not 2-D, is empty or holds non-finite samples, or on bad scalars.
+        On a record that is not 2-D, is empty, holds non-finite samples or is shorter than the
+        filter span, or on bad scalars.
     """
     strain = np.asarray(strain_microstrain)
     if strain.ndim != 2 or strain.shape[0] == 0 or strain.shape[1] == 0:
@@ -89,6 +90,13 @@ def analyse_passage(
     if not (math.isfinite(speed_m_s) and speed_m_s > 0):
         raise ValueError(f"speed_m_s must be positive and finite, got {speed_m_s!r}")
     span = filter_span_samples(sampling_rate_hz, f1_hz)
+    if span > strain.shape[1]:
+        # A record shorter than one natural period has no meaningful static estimate,
+        # and the padding it would need grows with p / f1, not with the record.
+        raise ValueError(
+            f"record of {strain.shape[1]} samples is shorter than the filter span of {span} samples "
+            f"(one natural period at {f1_hz:g} Hz and {sampling_rate_hz:g} Hz sampling)"
+        )
     static = moving_average_static(strain, span)
     return PassageAnalysis(
         daf=dynamic_amplification(strain, static),

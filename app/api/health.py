@@ -5,6 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from sqlalchemy import text
 
+from app.db.engine import READ_ONLY_OPTION
 from app.db.migrate import current_revision, head_revision
 from app.errors import ServiceUnavailable
 
@@ -22,9 +23,10 @@ def readyz(request: Request) -> dict[str, str]:
     """The database answers and its schema is at the newest migration."""
     engine = request.app.state.engine
     try:
-        with engine.connect() as connection:
+        # Read-only: on SQLite the probe must not queue for the worker's write lock.
+        with engine.connect().execution_options(**{READ_ONLY_OPTION: True}) as connection:
             connection.execute(text("SELECT 1"))
-        current = current_revision(engine)
+            current = current_revision(connection)
     except Exception as exc:  # any driver error means "not ready", never a 500
         raise ServiceUnavailable(f"database unreachable: {type(exc).__name__}") from exc
     head = head_revision(request.app.state.settings.database_url)

@@ -45,3 +45,24 @@ def test_json_logs_carry_extra_fields() -> None:
     record.claimed = 25
     entry = json.loads(JsonFormatter().format(record))
     assert entry["message"] == "batch processed" and entry["claimed"] == 25 and entry["level"] == "info"
+
+
+def test_a_locked_database_answers_503_with_retry_after(sqlite_url: str) -> None:
+    import sqlite3
+
+    from tests.synthetic import bridge_body
+
+    settings = Settings(database_url=sqlite_url, sqlite_busy_timeout_ms=200)
+    holder = sqlite3.connect(sqlite_url.removeprefix("sqlite:///"), isolation_level=None)
+    holder.execute("BEGIN IMMEDIATE")  # another writer holds the lock
+    try:
+        with TestClient(create_app(settings), raise_server_exceptions=False) as client:
+            response = client.post("/v1/bridges", json=bridge_body())
+            assert response.status_code == 503, response.text
+            assert response.headers["retry-after"] == "5"
+            assert client.get("/readyz").status_code == 200  # readers do not wait for the writer
+    finally:
+        holder.execute("ROLLBACK")
+        holder.close()
+    with TestClient(create_app(settings), raise_server_exceptions=False) as client:
+        assert client.post("/v1/bridges", json=bridge_body()).status_code == 201
