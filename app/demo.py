@@ -88,12 +88,17 @@ class Orchestrator:
         if self.child.poll() is None:
             self.child.terminate()
 
-    def _wait_processed(self, client: httpx.Client, bridge_id: int, expected: int) -> None:
+    def _build_baseline(self, client: httpx.Client, bridge_id: int, started: datetime) -> None:
+        """Baseline over the healthy phase; the service answers 409 until the worker is through it."""
+        body = {"name": f"healthy {started:%Y-%m-%d %H:%M:%S}", "start": started.isoformat(),
+                "end": datetime.now(UTC).isoformat(), "activate": True}
         while not self.stop.is_set():
-            page = client.get(f"/v1/bridges/{bridge_id}/passages", params={"status": "queued", "limit": 1}).json()
-            if not page["items"]:
+            response = client.post(f"/v1/bridges/{bridge_id}/baselines", json=body)
+            if response.status_code != 409:
+                logger.info("demo: baseline built and activated",
+                            extra={"status": response.status_code, "baseline": response.json()})
                 return
-            time.sleep(0.5)
+            time.sleep(float(response.headers.get("retry-after", "1")))
 
     def run(self) -> None:
         try:
@@ -105,15 +110,9 @@ class Orchestrator:
                 _announce(self.base_url, bridge_id)
                 logger.info("demo: healthy traffic", extra={"passages": HEALTHY_PASSAGES})
                 self._feed(bridge_id, HEALTHY_PASSAGES, int(time.time()))
-                self._wait_processed(client, bridge_id, HEALTHY_PASSAGES)
+                self._build_baseline(client, bridge_id, started)
                 if self.stop.is_set():
                     return
-                response = client.post(f"/v1/bridges/{bridge_id}/baselines", json={
-                    "name": f"healthy {started:%Y-%m-%d %H:%M:%S}",
-                    "start": started.isoformat(), "end": datetime.now(UTC).isoformat(), "activate": True,
-                })
-                logger.info("demo: baseline built and activated",
-                            extra={"status": response.status_code, "baseline": response.json()})
                 logger.info("demo: traffic over a 30 % full-through crack from now on")
                 self._feed(bridge_id, 1_000_000, int(time.time()) + 1, "--scenario", "paper_full_through_30")
         except Exception:  # the server goes on; the operator sees why the feed stopped
