@@ -57,7 +57,7 @@ def cmd_worker(args: argparse.Namespace, settings: Settings) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     if args.once:
-        processed = worker.drain()
+        processed = worker.drain(stop=stop)
         print(f"processed {processed} passage(s)")
     else:
         worker.run_forever(stop)

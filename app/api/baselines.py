@@ -7,14 +7,13 @@ from typing import Annotated
 from fastapi import APIRouter, Path, Query
 from fastapi.responses import JSONResponse
 from pydantic import ValidationError
-from sqlalchemy import select
 
 from app.api.bridges import BridgeId, WriteSessionDep
 from app.api.deps import SessionDep, SettingsDep
 from app.api.schemas.baselines import BaselineCreate, BaselineDetail, BaselineRead
 from app.api.schemas.common import Page, decode_cursor, encode_cursor, invalid_input
 from app.api.schemas.json_body import JsonBody
-from app.db.models import Baseline
+from app.db.repositories.baselines import baselines_after
 from app.errors import InvalidInput, field_error
 from app.services import views
 from app.services.baselines import activate_baseline, create_baseline
@@ -66,11 +65,7 @@ def list_baselines(
     cursor: Annotated[str | None, Query(max_length=64)] = None,
 ) -> Page[BaselineRead]:
     bridge = require_bridge(session, bridge_id)
-    after = decode_cursor(cursor)
-    stmt = select(Baseline).where(Baseline.bridge_id == bridge_id).order_by(Baseline.id).limit(limit + 1)
-    if after is not None:
-        stmt = stmt.where(Baseline.id > after)
-    rows = list(session.scalars(stmt))
+    rows = baselines_after(session, bridge_id, decode_cursor(cursor), limit + 1)
     page = rows[:limit]
     return Page[BaselineRead](
         items=[views.baseline_read(session, bridge, b) for b in page],

@@ -12,7 +12,6 @@ from app.api.deps import SessionDep
 from app.api.schemas.baselines import VehicleClass
 from app.api.schemas.common import UtcDatetime
 from app.api.schemas.damage import DafPattern, DamageIndexPage
-from app.db.repositories.windows import windows_between
 from app.errors import InvalidInput, field_error
 from app.services import views
 from app.services.bridges import require_bridge
@@ -42,21 +41,7 @@ def damage_index(
 ) -> DamageIndexPage:
     """Stored DI windows overlapping [start, end), oldest first, with the baseline used."""
     _check_period(start, end)
-    bridge = require_bridge(session, bridge_id)
-    if cursor is None:
-        rows = windows_between(session, bridge_id, start, end, limit + 1)
-    else:  # a cursor is the start of the first window not yet returned
-        first = cursor if start is None else max(cursor, start)
-        rows = windows_between(session, bridge_id, first, end, limit + 1, from_start=True)
-    page = rows[:limit]
-    return DamageIndexPage(
-        bridge_id=bridge_id,
-        baseline=views.baseline_ref(session, bridge.active_baseline_id),
-        min_passages_per_bin=bridge.min_passages_per_bin,
-        min_dynamic_increment=bridge.min_dynamic_increment,
-        windows=[views.window_read(w) for w in page],
-        next=rows[limit].window_start.isoformat().replace("+00:00", "Z") if len(rows) > limit else None,
-    )
+    return views.damage_index_page(session, require_bridge(session, bridge_id), start, end, cursor, limit)
 
 
 @router.get("/daf-pattern", response_model=DafPattern, responses={404: {}, 422: {}})

@@ -6,15 +6,15 @@ from __future__ import annotations
 from datetime import datetime
 
 import numpy as np
-from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.analysis.binning import bin_bounds_m_s
 from app.analysis.damage_index import mean_and_std_from_sums
 from app.api.schemas.baselines import BaselineBinRead, BaselineDetail, BaselineRead
-from app.api.schemas.damage import BaselineRef, DafPattern, PatternCell, WindowRead
-from app.db.models import Baseline, BaselineBin, Bridge, DamageWindow, WindowAccumulator
-from app.db.repositories.baselines import baseline_bins
+from app.api.schemas.damage import BaselineRef, DafPattern, DamageIndexPage, PatternCell, WindowRead
+from app.db.models import Baseline, Bridge, DamageWindow
+from app.db.repositories.baselines import baseline_bins, count_bins
+from app.db.repositories.windows import most_frequent_class, pattern_sums, windows_between
 from app.errors import NotFound
 
 
@@ -26,13 +26,11 @@ def require_baseline(session: Session, bridge_id: int, baseline_id: int) -> Base
 
 
 def baseline_read(session: Session, bridge: Bridge, baseline: Baseline) -> BaselineRead:
-    n_bins = session.scalar(
-        select(func.count()).select_from(BaselineBin).where(BaselineBin.baseline_id == baseline.id)
-    )
+    n_bins = count_bins(session, baseline.id)
     return BaselineRead(
         id=baseline.id, bridge_id=baseline.bridge_id, name=baseline.name,
         start=baseline.period_start, end=baseline.period_end, vehicle_class=baseline.vehicle_class,
-        n_passages=baseline.n_passages, n_bins=int(n_bins or 0),
+        n_passages=baseline.n_passages, n_bins=n_bins,
         active=bridge.active_baseline_id == baseline.id, created_at=baseline.created_at,
     )
 
@@ -70,33 +68,24 @@ def window_read(window: DamageWindow) -> WindowRead:
     )
 
 
-def _pattern_sums(
-    session: Session, bridge_id: int, start: datetime | None, end: datetime | None, vehicle_class: str
-) -> dict[tuple[int, int], tuple[int, float, float]]:
-    stmt = (
-        select(
-            WindowAccumulator.sensor_id, WindowAccumulator.velocity_bin,
-            func.sum(WindowAccumulator.count), func.sum(WindowAccumulator.sum_daf),
-            func.sum(WindowAccumulator.sum_sq_daf),
-        )
-        .where(WindowAccumulator.bridge_id == bridge_id,
-               WindowAccumulator.vehicle_class == vehicle_class)
-        .group_by(WindowAccumulator.sensor_id, WindowAccumulator.velocity_bin)
-    )
-    if start is not None:
-        stmt = stmt.where(WindowAccumulator.window_start >= start)
-    if end is not None:
-        stmt = stmt.where(WindowAccumulator.window_start < end)
-    return {(int(s), int(b)): (int(n), float(t), float(t2)) for s, b, n, t, t2 in session.execute(stmt)}
-
-
-def most_frequent_class(session: Session, bridge_id: int) -> str | None:
-    return session.scalar(
-        select(WindowAccumulator.vehicle_class)
-        .where(WindowAccumulator.bridge_id == bridge_id)
-        .group_by(WindowAccumulator.vehicle_class)
-        .order_by(func.sum(WindowAccumulator.count).desc(), WindowAccumulator.vehicle_class)
-        .limit(1)
+def damage_index_page(
+    session: Session, bridge: Bridge, start: datetime | None, end: datetime | None,
+    cursor: datetime | None, limit: int,
+) -> DamageIndexPage:
+    """Stored windows overlapping [start, end), oldest first; ``cursor`` resumes a listing."""
+    if cursor is None:
+        rows = windows_between(session, bridge.id, start, end, limit + 1)
+    else:  # a cursor is the start of the first window not yet returned
+        first = cursor if start is None else max(cursor, start)
+        rows = windows_between(session, bridge.id, first, end, limit + 1, from_start=True)
+    page = rows[:limit]
+    return DamageIndexPage(
+        bridge_id=bridge.id,
+        baseline=baseline_ref(session, bridge.active_baseline_id),
+        min_passages_per_bin=bridge.min_passages_per_bin,
+        min_dynamic_increment=bridge.min_dynamic_increment,
+        windows=[window_read(w) for w in page],
+        next=rows[limit].window_start.isoformat().replace("+00:00", "Z") if len(rows) > limit else None,
     )
 
 
@@ -107,7 +96,7 @@ def daf_pattern(
     """Mean DAF and count per sensor and bin in a period, beside the active baseline's."""
     baseline = session.get(Baseline, bridge.active_baseline_id) if bridge.active_baseline_id else None
     chosen = vehicle_class or (baseline.vehicle_class if baseline else most_frequent_class(session, bridge.id))
-    sums = _pattern_sums(session, bridge.id, start, end, chosen) if chosen else {}
+    sums = pattern_sums(session, bridge.id, start, end, chosen) if chosen else {}
     reference = (
         {(b.sensor_id, b.velocity_bin): b for b in baseline_bins(session, baseline.id)}
         if baseline is not None and baseline.vehicle_class == chosen else {}

@@ -102,11 +102,11 @@ class Worker:
             record_failures(session, failures, self.token, self.settings.worker_max_attempts)
         return written
 
-    def drain(self, max_batches: int | None = None) -> int:
-        """Process until the queue is empty (or ``max_batches``); return passages processed."""
+    def drain(self, max_batches: int | None = None, stop: threading.Event | None = None) -> int:
+        """Process until the queue is empty, ``max_batches`` or ``stop``; return passages processed."""
         processed = 0
         batches = 0
-        while max_batches is None or batches < max_batches:
+        while (max_batches is None or batches < max_batches) and not (stop and stop.is_set()):
             outcome = self.run_once()
             batches += 1
             if outcome.claimed == 0:

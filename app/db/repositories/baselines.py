@@ -21,6 +21,19 @@ def baseline_bins(session: Session, baseline_id: int) -> list[BaselineBin]:
     )
 
 
+def count_bins(session: Session, baseline_id: int) -> int:
+    stmt = select(func.count()).select_from(BaselineBin).where(BaselineBin.baseline_id == baseline_id)
+    return int(session.scalar(stmt) or 0)
+
+
+def baselines_after(session: Session, bridge_id: int, after_id: int | None, limit: int) -> list[Baseline]:
+    """A bridge's baselines by id, after ``after_id`` (keyset pagination)."""
+    stmt = select(Baseline).where(Baseline.bridge_id == bridge_id).order_by(Baseline.id).limit(limit)
+    if after_id is not None:
+        stmt = stmt.where(Baseline.id > after_id)
+    return list(session.scalars(stmt))
+
+
 def baseline_cells(session: Session, baseline_id: int) -> list:
     """(sensor_id, velocity_bin, count, mean_daf) rows of a baseline, as plain rows."""
     b = BaselineBin
@@ -132,11 +145,3 @@ def count_passages(
 def replace_bins(session: Session, baseline_id: int, bins: Sequence[BaselineBin]) -> None:
     session.execute(delete(BaselineBin).where(BaselineBin.baseline_id == baseline_id))
     session.add_all(bins)
-
-
-def baselines_of(session: Session, bridge_id: int, limit: int, offset: int) -> list[Baseline]:
-    stmt = (
-        select(Baseline).where(Baseline.bridge_id == bridge_id)
-        .order_by(Baseline.id).limit(limit).offset(offset)
-    )
-    return list(session.scalars(stmt))

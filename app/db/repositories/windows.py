@@ -6,7 +6,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 
-from sqlalchemy import delete, select, text, update
+from sqlalchemy import delete, func, select, text, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
@@ -193,3 +193,34 @@ __all__ = [
     "CellKey", "CellSums", "accumulator_rows", "add_passage_counts", "add_to_accumulators",
     "delete_derived_windows", "lock_windows", "windows_between", "windows_of"
 ]
+
+
+def pattern_sums(
+    session: Session, bridge_id: int, start: datetime | None, end: datetime | None, vehicle_class: str
+) -> dict[tuple[int, int], tuple[int, float, float]]:
+    """(count, sum, sum of squares) of DAF per (sensor, bin) over windows starting in [start, end)."""
+    stmt = (
+        select(
+            WindowAccumulator.sensor_id, WindowAccumulator.velocity_bin,
+            func.sum(WindowAccumulator.count), func.sum(WindowAccumulator.sum_daf),
+            func.sum(WindowAccumulator.sum_sq_daf),
+        )
+        .where(WindowAccumulator.bridge_id == bridge_id,
+               WindowAccumulator.vehicle_class == vehicle_class)
+        .group_by(WindowAccumulator.sensor_id, WindowAccumulator.velocity_bin)
+    )
+    if start is not None:
+        stmt = stmt.where(WindowAccumulator.window_start >= start)
+    if end is not None:
+        stmt = stmt.where(WindowAccumulator.window_start < end)
+    return {(int(s), int(b)): (int(n), float(t), float(t2)) for s, b, n, t, t2 in session.execute(stmt)}
+
+
+def most_frequent_class(session: Session, bridge_id: int) -> str | None:
+    return session.scalar(
+        select(WindowAccumulator.vehicle_class)
+        .where(WindowAccumulator.bridge_id == bridge_id)
+        .group_by(WindowAccumulator.vehicle_class)
+        .order_by(func.sum(WindowAccumulator.count).desc(), WindowAccumulator.vehicle_class)
+        .limit(1)
+    )
