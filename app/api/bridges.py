@@ -47,15 +47,17 @@ def validated_bridge(obj: object) -> BridgeCreate:
 
 
 @router.post(
-    "", status_code=201, response_model=BridgeRead, responses={409: {}, 415: {}, 422: {}},
+    "", status_code=201, response_model=BridgeRead, responses={200: {}, 409: {}, 415: {}, 422: {}},
     openapi_extra=json_request_body(inline_json_schema(BridgeCreate)),
 )
 def create_bridge(body: JsonBody, session: WriteSessionDep, settings: SettingsDep) -> JSONResponse:
-    """Register a bridge and its sensors (201 with a Location; 409 if the name is taken)."""
-    bridge = service.create_bridge(session, validated_bridge(body), settings)
+    """Register a bridge and its sensors (201 with a Location). The same registration again
+    answers 200 with the stored bridge; a different one under a taken name 409."""
+    bridge, created = service.create_bridge(session, validated_bridge(body), settings)
     read = service.to_read(bridge)
     return JSONResponse(
-        read.model_dump(mode="json"), status_code=201, headers={"Location": service.bridge_location(bridge.id)}
+        read.model_dump(mode="json"), status_code=201 if created else 200,
+        headers={"Location": service.bridge_location(bridge.id)},
     )
 
 

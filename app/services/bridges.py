@@ -37,15 +37,50 @@ def layout_errors(body: BridgeCreate) -> list[dict[str, Any]]:
     return errors
 
 
-def create_bridge(session: Session, body: BridgeCreate, settings: Settings) -> Bridge:
-    """Insert a bridge and its sensors; 409 if the name is taken, 422 for a bad layout."""
+def is_same_registration(existing: Bridge, body: BridgeCreate, settings: Settings) -> bool:
+    """Whether ``body`` registers exactly ``existing`` again (a client's retry)."""
+    wanted = _new_bridge(body, settings)
+    fields = ("span_m", "width_m", "f1_hz", "window_s", "velocity_bin_m_s",
+              "min_passages_per_bin", "min_dynamic_increment")
+    sensors = [(s.code, s.x_m, s.y_m, s.group) for s in body.sensors]
+    return (all(getattr(existing, f) == getattr(wanted, f) for f in fields)
+            and [(s.code, s.x_m, s.y_m, s.sensor_group) for s in existing.sensors] == sensors)
+
+
+def create_bridge(session: Session, body: BridgeCreate, settings: Settings) -> tuple[Bridge, bool]:
+    """Insert a bridge and its sensors; return it and whether it is new.
+
+    The same registration again returns the stored bridge (a retry); another one
+    under a taken name is a 409; a bad layout a 422.
+    """
     errors = layout_errors(body)
     if errors:
         raise InvalidInput(f"{len(errors)} sensor(s) failed validation; see 'errors'.", errors=errors)
     existing = repo.get_bridge_by_name(session, body.name)
     if existing is not None:
+        if is_same_registration(existing, body, settings):
+            return existing, False
         raise _name_taken(existing)
-    bridge = Bridge(
+    bridge = _new_bridge(body, settings)
+    sensors = [
+        Sensor(code=s.code, position=i, x_m=s.x_m, y_m=s.y_m, sensor_group=s.group)
+        for i, s in enumerate(body.sensors)
+    ]
+    try:
+        with session.begin_nested():
+            return repo.add_bridge(session, bridge, sensors), True
+    except IntegrityError:
+        # Another request registered the same name between our check and our insert.
+        existing = repo.get_bridge_by_name(session, body.name)
+        if existing is None:
+            raise
+        if is_same_registration(existing, body, settings):
+            return existing, False
+        raise _name_taken(existing) from None
+
+
+def _new_bridge(body: BridgeCreate, settings: Settings) -> Bridge:
+    return Bridge(
         name=body.name,
         span_m=body.span_m,
         width_m=body.width_m,
@@ -64,25 +99,13 @@ def create_bridge(session: Session, body: BridgeCreate, settings: Settings) -> B
         ),
         created_at=datetime.now(UTC),
     )
-    sensors = [
-        Sensor(code=s.code, position=i, x_m=s.x_m, y_m=s.y_m, sensor_group=s.group)
-        for i, s in enumerate(body.sensors)
-    ]
-    try:
-        with session.begin_nested():
-            return repo.add_bridge(session, bridge, sensors)
-    except IntegrityError:
-        # Another request registered the same name between our check and our insert.
-        existing = repo.get_bridge_by_name(session, body.name)
-        if existing is None:
-            raise
-        raise _name_taken(existing) from None
 
 
 def _name_taken(existing: Bridge) -> Conflict:
     location = bridge_location(existing.id)
     return Conflict(
-        f"A bridge named {existing.name!r} already exists (id {existing.id}).",
+        f"Another bridge is registered under that name (id {existing.id}); "
+        "sending the same registration again answers 200.",
         errors=[field_error(["body", "name"], "name already registered", "duplicate_name")],
         headers={"Location": location},
         existing_bridge_id=existing.id,

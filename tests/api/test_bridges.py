@@ -28,8 +28,16 @@ def test_create_returns_201_with_location_and_defaults(client: TestClient) -> No
     assert shown.json() == created
 
 
-def test_duplicate_name_is_409_naming_the_existing_bridge(client: TestClient, bridge: dict) -> None:
+def test_same_registration_again_is_200_with_the_stored_bridge(client: TestClient, bridge: dict) -> None:
     response = client.post("/v1/bridges", json=bridge_body())
+    assert response.status_code == 200
+    assert response.json() == bridge
+    assert response.headers["location"] == f"/v1/bridges/{bridge['id']}"
+    assert len(client.get("/v1/bridges").json()["items"]) == 1
+
+
+def test_duplicate_name_is_409_naming_the_existing_bridge(client: TestClient, bridge: dict) -> None:
+    response = client.post("/v1/bridges", json=bridge_body(f1_hz=4.1))
     assert response.status_code == 409
     assert response.headers["content-type"] == PROBLEM_JSON
     assert response.json()["existing_bridge_id"] == bridge["id"]

@@ -26,7 +26,7 @@ def test_a_copy_racing_an_uncommitted_first_copy_waits_and_then_replays_or_confl
     factory = session_factory(engine)
     settings = Settings(database_url=database_url)
     with unit_of_work(factory) as session:
-        bridge_id = bridge_service.create_bridge(session, BridgeCreate.model_validate(bridge_body()), settings).id
+        bridge_id = bridge_service.create_bridge(session, BridgeCreate.model_validate(bridge_body()), settings)[0].id
         codes = ingestion.registered_codes(session, bridge_id)
     now = datetime.now(UTC)
     first = ingestion.prepare_passage(passage_body("race", MEASURED_AT, 20.0), codes, settings, now)
