@@ -6,15 +6,13 @@ from typing import Annotated
 
 from fastapi import APIRouter, Path, Query
 from fastapi.responses import JSONResponse
-from pydantic import ValidationError
 
 from app.api.bridges import BridgeId, WriteSessionDep
 from app.api.deps import SessionDep, SettingsDep
 from app.api.schemas.baselines import BaselineCreate, BaselineDetail, BaselineRead
-from app.api.schemas.common import Page, decode_cursor, encode_cursor, invalid_input
+from app.api.schemas.common import Page, decode_cursor, encode_cursor, validate_object
 from app.api.schemas.json_body import JsonBody
 from app.db.repositories.baselines import baselines_after
-from app.errors import InvalidInput, field_error
 from app.services import views
 from app.services.baselines import activate_baseline, create_baseline
 from app.services.bridges import require_bridge
@@ -29,23 +27,13 @@ def _location(bridge_id: int, baseline_id: int) -> str:
     return f"/v1/bridges/{bridge_id}/baselines/{baseline_id}"
 
 
-def _validated(body: object) -> BaselineCreate:
-    if not isinstance(body, dict):
-        raise InvalidInput("A baseline must be a JSON object.",
-                           errors=[field_error(["body"], "expected an object", "object_type")])
-    try:
-        return BaselineCreate.model_validate(body)
-    except ValidationError as exc:
-        raise invalid_input(exc) from None
-
-
 @router.post("", status_code=201, response_model=BaselineRead, responses={200: {}, 404: {}, 409: {}, 422: {}})
 def post_baseline(
     bridge_id: BridgeId, body: JsonBody, session: WriteSessionDep, settings: SettingsDep
 ) -> JSONResponse:
     """Build a baseline (201). The same request again answers 200 with the same baseline;
     409 while passages of the period still wait for the worker, or for a name already used."""
-    request = _validated(body)
+    request = validate_object(BaselineCreate, body, "A baseline")
     bridge = require_bridge(session, bridge_id)
     baseline, created = create_baseline(
         session, bridge, name=request.name, start=request.start, end=request.end,

@@ -6,21 +6,19 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, Path, Query
 from fastapi.responses import JSONResponse
-from pydantic import ValidationError
 from sqlalchemy.orm import Session
 
 from app.api.deps import SessionDep, SettingsDep, get_session
 from app.api.schemas.bridges import BridgeCreate, BridgeRead
 from app.api.schemas.common import (
+    validate_object,
     Page,
     decode_cursor,
     encode_cursor,
     inline_json_schema,
-    invalid_input,
     json_request_body,
 )
 from app.api.schemas.json_body import JsonBody
-from app.errors import InvalidInput, field_error
 from app.services import bridges as service
 
 router = APIRouter(prefix="/v1/bridges", tags=["bridges"])
@@ -37,15 +35,6 @@ BridgeId = Annotated[int, Path(ge=1, le=2**31 - 1)]
 MAX_BRIDGE_PAGE = 200
 
 
-def validated_bridge(obj: object) -> BridgeCreate:
-    if not isinstance(obj, dict):
-        raise InvalidInput("A bridge must be a JSON object.", errors=[field_error(["body"], "expected an object", "object_type")])
-    try:
-        return BridgeCreate.model_validate(obj)
-    except ValidationError as exc:
-        raise invalid_input(exc) from None
-
-
 @router.post(
     "", status_code=201, response_model=BridgeRead, responses={200: {}, 409: {}, 415: {}, 422: {}},
     openapi_extra=json_request_body(inline_json_schema(BridgeCreate)),
@@ -53,7 +42,7 @@ def validated_bridge(obj: object) -> BridgeCreate:
 def create_bridge(body: JsonBody, session: WriteSessionDep, settings: SettingsDep) -> JSONResponse:
     """Register a bridge and its sensors (201 with a Location). The same registration again
     answers 200 with the stored bridge; a different one under a taken name 409."""
-    bridge, created = service.create_bridge(session, validated_bridge(body), settings)
+    bridge, created = service.create_bridge(session, validate_object(BridgeCreate, body, "A bridge"), settings)
     read = service.to_read(bridge)
     return JSONResponse(
         read.model_dump(mode="json"), status_code=201 if created else 200,

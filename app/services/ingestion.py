@@ -25,11 +25,10 @@ from typing import Any
 
 import numpy as np
 import orjson
-from pydantic import ValidationError
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from app.api.schemas.common import MAX_REPORTED_ERRORS, invalid_input
+from app.api.schemas.common import MAX_REPORTED_ERRORS, validate_object
 from app.api.schemas.passages import (
     MAX_FUTURE_S,
     BatchIn,
@@ -181,15 +180,7 @@ def prepare_passage(
 ) -> PreparedPassage:
     """Validate one passage object against the bridge's sensor codes (in the bridge's order);
     `InvalidInput` names every bad field."""
-    if not isinstance(obj, dict):
-        raise InvalidInput(
-            "A passage must be a JSON object.",
-            errors=[field_error(["body"], "expected an object", "object_type")],
-        )
-    try:
-        body = PassageIn.model_validate(obj)
-    except ValidationError as exc:
-        raise invalid_input(exc) from None
+    body = validate_object(PassageIn, obj, "A passage")
     errors = cross_field_errors(body, registered, settings, now)
     if errors:
         unknown = [e["loc"][-1] for e in errors if e["type"] == "unknown_sensor"]
@@ -325,15 +316,7 @@ def ingest_batch(
 ) -> list[BatchItemResult]:
     """Each item on its own (its own savepoint): one bad item never blocks the others."""
     codes = _codes_for(session, bridge_id, cache)
-    if not isinstance(obj, dict):
-        raise InvalidInput(
-            'A batch must be a JSON object {"passages": [...]}.',
-            errors=[field_error(["body"], "expected an object", "object_type")],
-        )
-    try:
-        batch = BatchIn.model_validate(obj)
-    except ValidationError as exc:
-        raise invalid_input(exc) from None
+    batch = validate_object(BatchIn, obj, 'A batch {"passages": [...]}')
     if not 1 <= len(batch.passages) <= settings.max_batch_items:
         raise InvalidInput(
             f"A batch holds 1 to {settings.max_batch_items} passages, got {len(batch.passages)}.",

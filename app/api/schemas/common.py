@@ -140,3 +140,19 @@ def inline_json_schema(model: type[BaseModel]) -> dict[str, Any]:
 def json_request_body(schema: dict[str, Any]) -> dict[str, Any]:
     """``openapi_extra`` declaring a required JSON request body with `schema`."""
     return {"requestBody": {"required": True, "content": {"application/json": {"schema": schema}}}}
+
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def validate_object(model: type[M], obj: Any, what: str) -> M:
+    """``obj`` (parsed JSON) as ``model``; `InvalidInput` naming the fields, never echoing them."""
+    if not isinstance(obj, dict):
+        raise InvalidInput(
+            f"{what} must be a JSON object.",
+            errors=[field_error(["body"], "expected an object", "object_type")],
+        )
+    try:
+        return model.model_validate(obj)
+    except ValidationError as exc:
+        raise invalid_input(exc) from None
