@@ -158,3 +158,28 @@ def check_daf_pattern_beside_the_baseline(client: TestClient, bridge_id: int) ->
     assert np.mean([c["mean_daf"] - c["baseline_mean_daf"] for c in c_cells]) > 0
     bad = client.get(f"/v1/bridges/{bridge_id}/daf-pattern", params={"start": "yesterday"})
     assert bad.status_code == 422
+
+
+def test_baseline_over_a_period_still_being_processed_is_409(client: TestClient, bridge: dict) -> None:
+    bridge_id = bridge["id"]
+    post_fleet(client, bridge_id, 20, T0, DAY, prefix="q", seed=9)
+    body = {"name": "early", "start": iso_z(T0), "end": iso_z(T0 + DAY)}
+    early = client.post(f"/v1/bridges/{bridge_id}/baselines", json=body)
+    assert early.status_code == 409, early.text
+    assert early.json()["unprocessed"] == 20 and early.headers["retry-after"]
+    drain(client)
+    assert client.post(f"/v1/bridges/{bridge_id}/baselines", json=body).status_code == 201
+
+
+def test_times_outside_the_representable_range_are_422(client: TestClient, bridge: dict) -> None:
+    bridge_id = bridge["id"]
+    for params in ({"start": "0001-01-01T00:00:00+14:00"}, {"end": "9999-12-31T23:59:59-14:00"},
+                   {"cursor": "0001-01-01T00:00:00+14:00"}):
+        for path in ("damage-index", "daf-pattern"):
+            if "cursor" in params and path == "daf-pattern":
+                continue
+            response = client.get(f"/v1/bridges/{bridge_id}/{path}", params=params)
+            assert response.status_code == 422, (path, params, response.text)
+    response = client.post(f"/v1/bridges/{bridge_id}/baselines", json={
+        "name": "x", "start": "0001-01-01T00:00:00+14:00", "end": iso_z(T0)})
+    assert response.status_code == 422, response.text
