@@ -53,7 +53,10 @@ def build_engine(url: str, *, sqlite_busy_timeout_ms: int = SQLITE_BUSY_TIMEOUT_
         engine = create_engine(url, connect_args={"check_same_thread": False})
         _configure_sqlite(engine, sqlite_busy_timeout_ms)
         return engine
-    return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=10)
+    # No pre-ping: it costs a round trip on every checkout (a tenth of an ingestion's
+    # CPU). A connection the server dropped fails once, SQLAlchemy then invalidates the
+    # pool, and the client gets a 503 to retry; recycling keeps idle ones from going stale.
+    return create_engine(url, pool_size=10, max_overflow=10, pool_recycle=1800)
 
 
 def session_factory(engine: Engine) -> sessionmaker[Session]:
