@@ -31,7 +31,7 @@ def parse(command: list[str]) -> None:
 def test_compose_commands_are_real_cli_commands() -> None:
     services = compose()["services"]
     assert {"db", "api", "worker", "simulator"} <= services.keys()
-    for name, service in services.items():
+    for service in services.values():
         if "command" in service:
             parse(service["command"])
 

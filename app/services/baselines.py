@@ -31,14 +31,14 @@ def _bins_for(session: Session, baseline: Baseline, include_multiple_presence: b
     )
     if not sums:
         return []
-    sensor_ids, velocity_bins, counts, totals, totals_sq = (np.array(c) for c in zip(*sums))
+    sensor_ids, velocity_bins, counts, totals, totals_sq = (np.array(c) for c in zip(*sums, strict=True))
     means, stds = mean_and_std_from_sums(counts, totals, totals_sq)
     return [
         BaselineBin(
             baseline_id=baseline.id, sensor_id=int(s), velocity_bin=int(b), count=int(n),
             mean_daf=float(m), std_daf=float(sd),
         )
-        for s, b, n, m, sd in zip(sensor_ids, velocity_bins, counts, means, stds)
+        for s, b, n, m, sd in zip(sensor_ids, velocity_bins, counts, means, stds, strict=True)
     ]
 
 

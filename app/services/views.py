@@ -109,7 +109,7 @@ def daf_pattern(
     sensors = {s.id: s for s in bridge.sensors}
     order = {s.id: i for i, s in enumerate(bridge.sensors)}
     cells = []
-    for k, n, mean, std in sorted(zip(keys, counts, means, stds), key=lambda c: (order[c[0][0]], c[0][1])):
+    for k, n, mean, std in sorted(zip(keys, counts, means, stds, strict=True), key=lambda c: (order[c[0][0]], c[0][1])):
         sensor, velocity_bin = sensors[k[0]], k[1]
         low, high = bin_bounds_m_s(velocity_bin, bridge.velocity_bin_m_s)
         ref = reference.get(k)
