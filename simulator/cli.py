@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+from pydantic import ValidationError
 
 from simulator import output, scenario as scen, vbi
 from simulator.progress import ProgressBar
@@ -159,22 +160,37 @@ def cmd_crossing(args: argparse.Namespace) -> int:
     return 0
 
 
+def healthy_f1_hz(built: scen.BuiltScenario) -> float:
+    """First frequency of the scenario's bridge without its damage, Hz.
+
+    A monitoring system registers the healthy bridge's f1 and filters every passage
+    with it, damaged or not; a damaged filter span would hide part of the damage.
+    """
+    if built.scenario.damage is None:
+        return built.f1_hz()
+    return float(scen.build_bridge(built.scenario.bridge, None).modes(1).frequencies_hz[0])
+
+
 # --------------------------------------------------------------------------- sweep
 SWEEP_COLUMNS = ("speed_m_s", "sensor", "group", "daf_exact", "daf_maf", "peak_total_microstrain",
                  "peak_static_exact_microstrain", "peak_static_maf_microstrain", "iterations")
 
 
-def sweep_rows(built: scen.BuiltScenario, speeds: Sequence[float], progress: ProgressBar | None = None) -> list[dict]:
+def sweep_rows(
+    built: scen.BuiltScenario, speeds: Sequence[float], progress: ProgressBar | None = None,
+    f1_hz: float | None = None,
+) -> list[dict]:
     """DAF per gauge and speed: exact (``K^-1`` static) and estimated by the paper's MAF.
 
     The MAF estimate uses the service's own analysis code (``app.analysis``) on the
-    (optionally noisy) total strain, with the bridge's modelled first frequency.
+    (optionally noisy) total strain, with ``f1_hz`` for the filter span: by default the
+    healthy bridge's first frequency, as the service would use (`healthy_f1_hz`).
     """
     from app.analysis.daf import dynamic_amplification
     from app.analysis.static_estimate import filter_span_samples, moving_average_static
 
     scenario = built.scenario
-    f1_hz = built.f1_hz()
+    f1_hz = healthy_f1_hz(built) if f1_hz is None else f1_hz
     group = {s.code: s.group for s in built.sensors}
     rows = []
     for i, speed in enumerate(speeds):
@@ -206,10 +222,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     built = scen.build(scenario)
     speeds = _speeds(args)
     bar = ProgressBar(len(speeds), enabled=not args.quiet)
-    rows = sweep_rows(built, speeds, bar)
+    filter_f1_hz = args.f1_hz if args.f1_hz is not None else healthy_f1_hz(built)
+    rows = sweep_rows(built, speeds, bar, f1_hz=filter_f1_hz)
     fmt = "json" if args.json else args.format
     if fmt == "json":
-        text = json.dumps({"scenario": scenario.description, "f1_hz": built.f1_hz(), "rows": rows}, indent=1)
+        text = json.dumps({"scenario": scenario.description, "f1_hz": built.f1_hz(),
+                           "filter_f1_hz": filter_f1_hz, "rows": rows}, indent=1)
     else:
         buffer = io.StringIO()
         writer = csv.DictWriter(buffer, fieldnames=SWEEP_COLUMNS, lineterminator="\n")
@@ -222,12 +240,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------------- feed
 def paper_bridge_registration(built: scen.BuiltScenario, name: str, window_s: int, velocity_bin_m_s: float) -> dict:
-    """Body of ``POST /v1/bridges`` for the scenario's bridge and gauges."""
+    """Body of ``POST /v1/bridges`` for the scenario's bridge and gauges (its healthy f1)."""
     return {
         "name": name,
         "span_m": float(built.bridge.span_m),
         "width_m": float(built.bridge.width_m),
-        "f1_hz": round(built.f1_hz(), 4),
+        "f1_hz": round(healthy_f1_hz(built), 4),
         "window_s": int(window_s),
         "velocity_bin_m_s": float(velocity_bin_m_s),
         "sensors": [s.as_registration() for s in built.sensors],
@@ -275,7 +293,7 @@ def cmd_feed(args: argparse.Namespace) -> int:
         if args.register:
             body = paper_bridge_registration(built, args.name, args.window_s, args.velocity_bin_m_s)
             response = _post_with_retry(client, f"{base}/v1/bridges", body, args.retries, args.backoff_s)
-            if response.status_code != 201:
+            if response.status_code not in (200, 201):  # 200: the same registration, already there
                 print(f"shm-sim: registering the bridge failed: HTTP {response.status_code} {response.text}", file=sys.stderr)
                 return 1
             bridge_id = response.json()["id"]
@@ -385,6 +403,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed-max", type=float, default=30.0, help="last speed, m/s")
     p.add_argument("--speed-step", type=float, default=1.0, help="speed step, m/s")
     p.add_argument("--speeds", help="comma-separated speeds, m/s (instead of min/max/step)")
+    p.add_argument("--f1-hz", type=float, default=None,
+                   help="first frequency for the MAF filter span (default: the healthy bridge's)")
     p.add_argument("--format", choices=("csv", "json"), default="csv", help="output format")
     p.add_argument("--output", "-o", help="output file (default stdout)")
     p.add_argument("--json", action="store_true", help="same as --format json")
@@ -453,6 +473,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     except vbi.ConvergenceError as error:
         print(f"shm-sim: {error}", file=sys.stderr)
         return 3
+    except (ValidationError, ValueError) as error:
+        # A bad option value (speed 0, loss 1.5, ...): one line that names it, no traceback.
+        message = str(error).splitlines()
+        print(f"shm-sim: invalid input: {' '.join(line.strip() for line in message[:3])}", file=sys.stderr)
+        return 2
+    except Exception as error:
+        if not _is_network_error(error):
+            raise
+        print(f"shm-sim: cannot reach the service ({type(error).__name__}: {error})", file=sys.stderr)
+        return 4
+
+
+def _is_network_error(error: Exception) -> bool:
+    """The feed's network failure once its retries are spent (httpx is imported lazily)."""
+    import httpx
+
+    return isinstance(error, (httpx.TransportError, OSError))
 
 
 if __name__ == "__main__":

@@ -40,6 +40,9 @@ ISO8608_GD_N0_M3 = {"A": 16e-6, "B": 64e-6, "C": 256e-6, "D": 1024e-6, "E": 4096
 ISO8608_N0_CYCLES_M = 0.1
 ISO8608_WAVINESS = 2.0
 ROAD_CLASSES = ("smooth", *ISO8608_GD_N0_M3)
+#: Labels a stored profile may carry: the generated classes, or "measured" for a profile
+#: surveyed on site (or built by hand, e.g. a sine for a test), which one loads and keeps.
+PROFILE_LABELS = (*ROAD_CLASSES, "measured")
 _FORMAT_VERSION = 1
 
 
@@ -73,8 +76,8 @@ class RoadProfile:
             raise ValueError("x_m must be strictly increasing")
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(h))):
             raise ValueError("profile must be finite")
-        if self.road_class not in ROAD_CLASSES:
-            raise ValueError(f"road_class must be one of {ROAD_CLASSES}")
+        if self.road_class not in PROFILE_LABELS:
+            raise ValueError(f"road_class must be one of {PROFILE_LABELS}")
         x.setflags(write=False)
         h.setflags(write=False)
         object.__setattr__(self, "x_m", x)
