@@ -205,7 +205,8 @@ def damage_index(
             "baseline_missing": b_count <= 0,
             "baseline_thin": b_count < min_passages_per_bin,
             "baseline_non_finite": ~np.isfinite(b_mean),
-            "baseline_near_one": ~(increment >= min_dynamic_increment),
+            # > 0 as well: a flat-lined gauge (DAF exactly 1) has no dynamic increment to divide by.
+            "baseline_near_one": ~((increment >= min_dynamic_increment) & (increment > 0)),
             "window_missing": w_count <= 0,
             "window_thin": w_count < min_passages_per_bin,
             "window_non_finite": ~np.isfinite(w_mean),

@@ -7,6 +7,7 @@ one pass over the accumulator table.
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from datetime import datetime
@@ -59,6 +60,11 @@ def window_damage_index(bridge: Bridge, bins: Sequence, accumulators: Sequence) 
     )
 
 
+def _finite_or_none(value: float | None) -> float | None:
+    # JSON (and so PostgreSQL's json type) has no NaN or infinity.
+    return value if value is not None and math.isfinite(value) else None
+
+
 def _store(window: DamageWindow, baseline_id: int | None, result: DamageIndex | None, now: datetime) -> None:
     window.baseline_id = baseline_id
     window.updated_at = now
@@ -66,8 +72,8 @@ def _store(window: DamageWindow, baseline_id: int | None, result: DamageIndex | 
         window.di_percent, window.di_by_group_percent = None, {}
         window.n_bins, window.n_cells, window.coverage = 0, 0, None
         return
-    window.di_percent = result.di_percent
-    window.di_by_group_percent = dict(result.di_by_group_percent)
+    window.di_percent = _finite_or_none(result.di_percent)
+    window.di_by_group_percent = {g: _finite_or_none(v) for g, v in result.di_by_group_percent.items()}
     window.n_bins = result.n_bins
     window.n_cells = result.n_cells_used
     window.coverage = result.coverage

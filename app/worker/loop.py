@@ -11,12 +11,14 @@ import threading
 import uuid
 from dataclasses import dataclass
 
+from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import TimeoutError as PoolTimeout
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.clock import database_now, utc_now
 from app.config import Settings
 from app.db.engine import unit_of_work
-from app.db.repositories.queue import claim_passages
+from app.db.repositories.queue import claim_passages, give_back_uncharged
 from app.worker.processing import (
     AnalysedPassage,
     Failure,
@@ -26,6 +28,14 @@ from app.worker.processing import (
 )
 
 logger = logging.getLogger(__name__)
+
+# Failures of the database, not of the passage: locked past the busy timeout, deadlock
+# victim, connection lost, pool exhausted.
+TRANSIENT_DATABASE_ERRORS = (OperationalError, PoolTimeout)
+
+
+class DatabaseUnavailable(Exception):
+    """The database failed mid-batch; the batch's claims were given back uncharged."""
 
 
 @dataclass(frozen=True)
@@ -59,19 +69,38 @@ class Worker:
             )
 
     def run_once(self) -> BatchOutcome:
+        """Claim, analyse and write one batch.
+
+        Raises `DatabaseUnavailable` when the database failed (locked, connection lost):
+        the claims are then given back without counting an attempt, since a passage is
+        not at fault for the database's trouble; the caller backs off.
+        """
         ids = self.claim()
         if not ids:
             return BatchOutcome(0, 0, 0)
-        with unit_of_work(self.factory, read_only=True) as session:
-            analysed, failures = analyse_claimed(
-                session, ids, self.token, self.settings.include_multiple_presence
-            )
-        written = self._write(analysed, failures)
+        try:
+            with unit_of_work(self.factory, read_only=True) as session:
+                analysed, failures = analyse_claimed(
+                    session, ids, self.token, self.settings.include_multiple_presence
+                )
+            written = self._write(analysed, failures)
+        except TRANSIENT_DATABASE_ERRORS as exc:
+            self._give_back(ids)
+            raise DatabaseUnavailable(f"database unavailable: {type(exc).__name__}") from exc
         logger.info(
             "batch processed",
             extra={"claimed": len(ids), "processed": written, "failed": len(failures)},
         )
         return BatchOutcome(len(ids), written, len(failures))
+
+    def _give_back(self, ids: list[int]) -> None:
+        try:
+            with unit_of_work(self.factory) as session:
+                give_back_uncharged(session, ids, self.token)
+        except TRANSIENT_DATABASE_ERRORS:
+            # Still unreachable: the claims lapse with their lease, and that attempt counts
+            # (from outside, a dead database and a dead worker look the same).
+            logger.warning("could not give claims back; they lapse with their lease", extra={"n": len(ids)})
 
     def _write(self, analysed: list[AnalysedPassage], failures: list[Failure]) -> int:
         try:
@@ -79,6 +108,8 @@ class Worker:
                 written = write_results(session, analysed, self.token, utc_now())
                 record_failures(session, failures, self.token, self.settings.worker_max_attempts)
             return len(written)
+        except TRANSIENT_DATABASE_ERRORS:
+            raise
         except Exception:
             if len(analysed) + len(failures) <= 1:
                 raise
@@ -93,6 +124,8 @@ class Worker:
             try:
                 with unit_of_work(self.factory) as session:
                     written += len(write_results(session, [result], self.token, utc_now()))
+            except TRANSIENT_DATABASE_ERRORS:
+                raise
             except Exception as exc:
                 # The reason reaches the vendor through GET /v1/passages: name the kind of
                 # failure, keep the database's own message in the log only.

@@ -27,7 +27,7 @@ from app.db.repositories.windows import lock_bridge_and_windows
 from app.errors import InvalidInput, NotFound
 from app.services.baselines import rebuild_bins
 from app.services.damage_index import refresh_windows
-from app.worker.loop import Worker
+from app.worker.loop import DatabaseUnavailable, Worker
 
 
 @dataclass(frozen=True)
@@ -95,7 +95,11 @@ def reprocess_bridge(
     worker = Worker(factory, settings, bridge_id=bridge_id)
     done = 0
     while True:
-        outcome = worker.run_once()
+        try:
+            outcome = worker.run_once()
+        except DatabaseUnavailable:
+            time.sleep(settings.worker_poll_interval_s * 4)  # claims were given back; try again
+            continue
         done += outcome.processed + outcome.failed
         if progress:
             _progress(done, total)

@@ -154,3 +154,32 @@ def test_reprocess_rebuilds_the_stored_di(factory, database_url: str) -> None:
     with unit_of_work(factory) as session:
         spans = set(session.scalars(select(Passage.filter_span_samples)))
     assert spans == {257}  # 1000 Hz / 3.9 Hz = 256.4 -> nearest odd 257
+
+
+def test_database_trouble_gives_claims_back_without_charging_an_attempt(factory, database_url: str, monkeypatch) -> None:
+    from sqlalchemy.exc import OperationalError
+
+    import app.worker.processing as processing
+    from app.worker.loop import DatabaseUnavailable
+
+    with unit_of_work(factory) as session:
+        fleet(session, make_bridge(session), 6, T0, timedelta(minutes=5), prefix="p", seed=8)
+    real_write = processing.write_results
+    calls = {"n": 0}
+
+    def flaky_write(*args, **kwargs):  # type: ignore[no-untyped-def]
+        calls["n"] += 1
+        if calls["n"] <= 3:  # as many failures as there are attempts
+            raise OperationalError("INSERT ...", {}, Exception("database is locked"))
+        return real_write(*args, **kwargs)
+
+    monkeypatch.setattr("app.worker.loop.write_results", flaky_write)
+    worker = Worker(factory, settings_for(database_url, worker_max_attempts=3))
+    for _ in range(3):
+        with pytest.raises(DatabaseUnavailable):
+            worker.run_once()
+        with unit_of_work(factory, read_only=True) as session:
+            assert set(session.execute(select(Passage.status, Passage.attempts)).all()) == {("queued", 0)}
+    assert worker.drain() == 6
+    with unit_of_work(factory, read_only=True) as session:
+        assert set(session.execute(select(Passage.status, Passage.attempts)).all()) == {("processed", 1)}

@@ -7,9 +7,9 @@ from typing import Annotated
 
 from pydantic import BaseModel, Field, StringConstraints
 
-from app.api.schemas.common import RequestModel, UtcDatetime
+from app.api.schemas.common import NAME_PATTERN, RequestModel, UtcDatetime
 
-BaselineName = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=200)]
+BaselineName = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=200, pattern=NAME_PATTERN)]
 VehicleClass = Annotated[str, StringConstraints(pattern=r"^[0-9]+(\+[0-9]+)*$", max_length=64)]
 
 

@@ -7,7 +7,7 @@ from typing import Annotated
 
 from pydantic import BaseModel, Field, StringConstraints
 
-from app.api.schemas.common import Code, RequestModel
+from app.api.schemas.common import NAME_PATTERN, Code, RequestModel
 
 #: Plausible ranges; a value outside is a typo (mm for m, rad/s for Hz), not a bridge.
 MAX_SPAN_M = 5_000.0
@@ -19,7 +19,7 @@ MAX_WINDOW_S = 366 * 86_400
 MAX_VELOCITY_BIN_M_S = 10.0
 MAX_SENSORS = 256
 
-BridgeName = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=200)]
+BridgeName = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=200, pattern=NAME_PATTERN)]
 
 
 class SensorIn(RequestModel):
@@ -43,7 +43,7 @@ class BridgeCreate(RequestModel):
     min_passages_per_bin: Annotated[int, Field(ge=1, le=1_000_000)] | None = Field(
         default=None, description="Default: SHM_DEFAULT_MIN_PASSAGES_PER_BIN."
     )
-    min_dynamic_increment: Annotated[float, Field(ge=0.0, le=10.0)] | None = Field(
+    min_dynamic_increment: Annotated[float, Field(gt=0.0, le=10.0)] | None = Field(
         default=None, description="Default: SHM_DEFAULT_MIN_DYNAMIC_INCREMENT."
     )
     sensors: Annotated[list[SensorIn], Field(min_length=1, max_length=MAX_SENSORS)]

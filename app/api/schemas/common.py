@@ -24,6 +24,10 @@ from app.errors import InvalidInput, field_error
 CODE_PATTERN = r"^[A-Za-z0-9_.-]{1,64}$"
 Code = Annotated[str, StringConstraints(pattern=CODE_PATTERN)]
 
+#: Free-text names (bridges, baselines): any printable text; no control characters, which
+#: PostgreSQL cannot store (NUL) and which have no place in a name shown to operators.
+NAME_PATTERN = r"^[^\x00-\x1f\x7f]+$"
+
 #: At most this many field errors are reported; a trace of 30,000 strings would otherwise
 #: produce a 30,000-entry problem document.
 MAX_REPORTED_ERRORS = 50

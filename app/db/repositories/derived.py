@@ -30,11 +30,12 @@ def baselines_of_bridge(session: Session, bridge_id: int) -> list[Baseline]:
 def reset_bridge(session: Session, bridge_id: int) -> int:
     """Queue every passage of the bridge again and delete what was derived from them.
 
-    Locks in the writers' order: the bridge row exclusively (workers wait at their
-    share lock, so none writes results half-way through the reset), then every
+    Locks in the writers' order: the bridge row against workers (they wait at their
+    share lock, so none writes results half-way through the reset; ingestion goes
+    on), then every
     passage by id, which also clears the claims of workers still holding some.
     """
-    session.execute(select(Bridge.id).where(Bridge.id == bridge_id).with_for_update()).all()
+    session.execute(select(Bridge.id).where(Bridge.id == bridge_id).with_for_update(key_share=True)).all()
     session.execute(
         select(Passage.id).where(Passage.bridge_id == bridge_id).order_by(Passage.id).with_for_update()
     ).all()

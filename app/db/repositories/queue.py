@@ -98,6 +98,17 @@ def lock_still_claimed(session: Session, ids: Sequence[int], token: str) -> list
     return list(session.scalars(stmt))
 
 
+def give_back_uncharged(session: Session, ids: Sequence[int], token: str) -> None:
+    """Return claims to the queue and take back the attempt their claim counted."""
+    if not ids:
+        return
+    session.execute(
+        update(Passage)
+        .where(Passage.id.in_(list(ids)), Passage.claim_token == token, Passage.status == "processing")
+        .values(status="queued", attempts=Passage.attempts - 1, claim_token=None, lease_expires_at=None)
+    )
+
+
 def release_failed(
     session: Session, passage_id: int, token: str, error: str, max_attempts: int
 ) -> None:

@@ -44,8 +44,13 @@ def share_bridges(session: Session, bridge_ids: Iterable[int]) -> None:
 
 
 def lock_bridge_and_windows(session: Session, bridge_id: int) -> None:
-    """Lock the bridge row exclusively, then all its windows in key order."""
-    session.execute(select(Bridge.id).where(Bridge.id == bridge_id).with_for_update()).all()
+    """Lock the bridge row against workers, then all its windows in key order.
+
+    FOR NO KEY UPDATE, not FOR UPDATE: it excludes the workers' share lock but not the
+    key-share lock that every passage insert's foreign-key check takes, so ingestion
+    goes on while a baseline is activated.
+    """
+    session.execute(select(Bridge.id).where(Bridge.id == bridge_id).with_for_update(key_share=True)).all()
     session.execute(
         select(DamageWindow.window_start)
         .where(DamageWindow.bridge_id == bridge_id)
