@@ -21,15 +21,36 @@ def alembic_config(url: str) -> Config:
 
 
 def upgrade_to_head(url: str) -> None:
-    """Migrate through the service's own engine, so a new SQLite file starts in WAL mode."""
+    """Bring the schema to the newest migration."""
+    migrate(url, "head")
+
+
+def migrate(url: str, revision: str, *, down: bool = False) -> None:
+    """Run the migrations up (or down) to ``revision`` through the service's own engine.
+
+    Its engine makes a new SQLite file start in WAL mode. On SQLite, foreign keys are
+    switched off for the run: Alembic's batch mode rebuilds a table by copy, drop and
+    rename, and with foreign keys on, the drop would cascade into every table that
+    refers to it (the raw traces among them). They are checked once the run is done.
+    """
     from app.db.engine import build_engine
 
     engine = build_engine(url)
     try:
-        with engine.begin() as connection:
-            config = alembic_config(url)
-            config.attributes["connection"] = connection
-            command.upgrade(config, "head")
+        with engine.connect() as connection:
+            sqlite = connection.dialect.name == "sqlite"
+            if sqlite:  # outside any transaction: SQLite ignores this pragma inside one
+                connection.connection.dbapi_connection.execute("PRAGMA foreign_keys=OFF")
+            with connection.begin():
+                config = alembic_config(url)
+                config.attributes["connection"] = connection
+                (command.downgrade if down else command.upgrade)(config, revision)
+                if sqlite:
+                    broken = connection.exec_driver_sql("PRAGMA foreign_key_check").fetchall()
+                    if broken:
+                        raise RuntimeError(f"migration left {len(broken)} dangling reference(s): {broken[:5]}")
+            if sqlite:
+                connection.connection.dbapi_connection.execute("PRAGMA foreign_keys=ON")
     finally:
         engine.dispose()
 
