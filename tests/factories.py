@@ -44,12 +44,13 @@ def make_passage(
     speed_m_s: float,
     *,
     multiple_presence: bool = False,
+    passage_id: int | None = None,
     **synthetic_options: object,
 ) -> Passage:
     record = synthetic.synthetic_passage(speed_m_s, **synthetic_options)  # type: ignore[arg-type]
     strain = record.total_microstrain.astype("<f4")
     passage = Passage(
-        bridge_id=bridge.id, vendor_passage_id=vendor_id,
+        id=passage_id, bridge_id=bridge.id, vendor_passage_id=vendor_id,
         body_sha256=hashlib.sha256(strain.tobytes()).hexdigest(),
         measured_at=measured_at, received_at=datetime.now(UTC), speed_m_s=speed_m_s,
         axle_weights_kn=list(record.axle_weights_kn), axle_spacings_m=list(record.axle_spacings_m),

@@ -200,10 +200,6 @@ class Baseline(Base):
     period_end: Mapped[datetime] = mapped_column(UTCDateTime)
     vehicle_class: Mapped[str] = mapped_column(String(64))
     n_passages: Mapped[int] = mapped_column(Integer)
-    built_through_passage_id: Mapped[int | None] = mapped_column(
-        BigInteger, nullable=True,
-        doc="Largest passage id it was built from: a rebuild takes the same passages, not late ones.",
-    )
     created_at: Mapped[datetime] = mapped_column(UTCDateTime)
 
     bins: Mapped[list[BaselineBin]] = relationship(
@@ -211,6 +207,21 @@ class Baseline(Base):
     )
 
     __table_args__ = (UniqueConstraint("bridge_id", "name"),)
+
+
+class BaselineMember(Base):
+    """A passage a baseline was built from: a rebuild takes the same set, not late arrivals."""
+
+    __tablename__ = "baseline_members"
+
+    baseline_id: Mapped[int] = mapped_column(
+        ForeignKey("baselines.id", ondelete="CASCADE"), primary_key=True
+    )
+    passage_id: Mapped[int] = mapped_column(
+        BigInteger().with_variant(Integer(), "sqlite"),
+        ForeignKey("passages.id", ondelete="CASCADE"),
+        primary_key=True,
+    )
 
 
 class BaselineBin(Base):

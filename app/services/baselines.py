@@ -11,11 +11,11 @@ from sqlalchemy.orm import Session
 from app.analysis.damage_index import mean_and_std_from_sums
 from app.db.models import Baseline, BaselineBin, Bridge
 from app.db.repositories.baselines import (
+    add_members,
     baseline_named,
     class_counts,
-    count_passages,
-    daf_sums_by_cell,
-    last_processed_id,
+    count_members,
+    member_daf_sums,
     replace_bins,
     unfinished_in_period,
 )
@@ -24,11 +24,8 @@ from app.errors import Conflict, InvalidInput, field_error
 from app.services.damage_index import refresh_windows
 
 
-def _bins_for(session: Session, baseline: Baseline, include_multiple_presence: bool) -> list[BaselineBin]:
-    sums = daf_sums_by_cell(
-        session, baseline.bridge_id, baseline.period_start, baseline.period_end,
-        baseline.vehicle_class, include_multiple_presence, baseline.built_through_passage_id,
-    )
+def _bins_for(session: Session, baseline: Baseline) -> list[BaselineBin]:
+    sums = member_daf_sums(session, baseline.id)
     if not sums:
         return []
     sensor_ids, velocity_bins, counts, totals, totals_sq = (np.array(c) for c in zip(*sums, strict=True))
@@ -116,10 +113,7 @@ def create_baseline(
     chosen = _choose_class(session, bridge, start, end, vehicle_class, include_multiple_presence)
     baseline = Baseline(
         bridge_id=bridge.id, name=name, period_start=start, period_end=end, vehicle_class=chosen,
-        created_at=now,
-        built_through_passage_id=last_processed_id(
-            session, bridge.id, start, end, chosen, include_multiple_presence),
-        n_passages=count_passages(session, bridge.id, start, end, chosen, include_multiple_presence),
+        created_at=now, n_passages=0,
     )
     try:
         with session.begin_nested():  # a concurrent request may take the name first
@@ -132,20 +126,18 @@ def create_baseline(
         if not is_same_request(raced, start, end, vehicle_class):
             raise _name_taken(bridge.id, raced.id) from None
         return raced, False
-    session.add_all(_bins_for(session, baseline, include_multiple_presence))
+    baseline.n_passages = add_members(session, baseline, include_multiple_presence)
+    session.add_all(_bins_for(session, baseline))
     session.flush()
     if activate:
         activate_baseline(session, bridge, baseline, now)
     return baseline, True
 
 
-def rebuild_bins(session: Session, baseline: Baseline, include_multiple_presence: bool) -> None:
-    """Recompute a baseline's bins from the current DAF rows of its own passages."""
-    replace_bins(session, baseline.id, _bins_for(session, baseline, include_multiple_presence))
-    baseline.n_passages = count_passages(
-        session, baseline.bridge_id, baseline.period_start, baseline.period_end,
-        baseline.vehicle_class, include_multiple_presence, baseline.built_through_passage_id,
-    )
+def rebuild_bins(session: Session, baseline: Baseline) -> None:
+    """Recompute a baseline's bins from the current DAF rows of its own member passages."""
+    replace_bins(session, baseline.id, _bins_for(session, baseline))
+    baseline.n_passages = count_members(session, baseline.id)
     session.flush()
 
 

@@ -77,11 +77,11 @@ def _reset(session: Session, bridge_id: int, f1_hz: float | None) -> tuple[dict,
     return before, reset_bridge(session, bridge_id)
 
 
-def _rebuild(session: Session, bridge_id: int, include_multiple_presence: bool) -> dict:
+def _rebuild(session: Session, bridge_id: int) -> dict:
     bridge = session.get(Bridge, bridge_id)
     lock_bridge_and_windows(session, bridge_id)
     for baseline in baselines_of_bridge(session, bridge_id):
-        rebuild_bins(session, baseline, include_multiple_presence)
+        rebuild_bins(session, baseline)
     return {w.window_start: w.di_percent for w in refresh_windows(session, bridge, None, utc_now())}
 
 
@@ -115,7 +115,7 @@ def reprocess_bridge(
         sys.stderr.write("\n")
 
     with unit_of_work(factory) as session:
-        after = _rebuild(session, bridge_id, settings.include_multiple_presence)
+        after = _rebuild(session, bridge_id)
         counts = status_counts(session, bridge_id)
     return ReprocessReport(
         bridge_id=bridge_id, passages=total, processed=counts.get("processed", 0),

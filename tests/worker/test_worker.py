@@ -183,3 +183,39 @@ def test_database_trouble_gives_claims_back_without_charging_an_attempt(factory,
     assert worker.drain() == 6
     with unit_of_work(factory, read_only=True) as session:
         assert set(session.execute(select(Passage.status, Passage.attempts)).all()) == {("processed", 1)}
+
+
+def test_a_baseline_keeps_its_passages_when_a_late_one_with_a_lower_id_commits(factory, database_url: str) -> None:
+    # On PostgreSQL ids are handed out before commit: a passage whose ingestion was still
+    # open when the baseline was built can carry a lower id than the baseline's members.
+    from app.db.models import Baseline
+    from app.db.repositories.derived import stored_di
+    from app.worker.reprocess import reprocess_bridge
+    from tests.factories import make_passage
+
+    with unit_of_work(factory) as session:
+        bridge = make_bridge(session)
+        for i in range(30):
+            make_passage(session, bridge, f"p{i}", T0 + timedelta(minutes=10 * i), 15.0 + 0.1 * i,
+                         passage_id=1000 + i)
+        bridge_id = bridge.id
+    settings = settings_for(database_url)
+    Worker(factory, settings).drain()
+    with unit_of_work(factory) as session:
+        baseline, _ = create_baseline(session, session.get(Bridge, bridge_id), name="h", start=T0,
+                                      end=T0 + DAY, vehicle_class=None, activate=True,
+                                      include_multiple_presence=False, now=utc_now())
+        baseline_id = baseline.id
+    with unit_of_work(factory) as session:
+        make_passage(session, session.get(Bridge, bridge_id), "late", T0 + timedelta(hours=2), 18.0,
+                     damage=2.0, passage_id=5)
+    Worker(factory, settings).drain()
+    with unit_of_work(factory, read_only=True) as session:
+        before = stored_di(session, bridge_id)
+    report = reprocess_bridge(factory, settings, bridge_id, progress=False)
+    with unit_of_work(factory, read_only=True) as session:
+        assert session.get(Baseline, baseline_id).n_passages == 30
+        after = stored_di(session, bridge_id)
+    assert report.ok
+    for start in before:
+        assert after[start] == pytest.approx(before[start], rel=1e-9)

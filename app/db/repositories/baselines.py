@@ -5,10 +5,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import datetime
 
-from sqlalchemy import and_, delete, func, select
+from sqlalchemy import and_, delete, func, insert, literal, select
 from sqlalchemy.orm import Session
 
-from app.db.models import Baseline, BaselineBin, Passage, PassageDaf
+from app.db.models import Baseline, BaselineBin, BaselineMember, Passage, PassageDaf
 
 
 def baseline_bins(session: Session, baseline_id: int) -> list[BaselineBin]:
@@ -43,8 +43,7 @@ def baseline_cells(session: Session, baseline_id: int) -> list:
 
 
 def _counted_passages(  # type: ignore[no-untyped-def]
-    bridge_id: int, start: datetime, end: datetime, include_multiple_presence: bool,
-    through_id: int | None = None,
+    bridge_id: int, start: datetime, end: datetime, include_multiple_presence: bool
 ):
     condition = and_(
         Passage.bridge_id == bridge_id,
@@ -54,8 +53,6 @@ def _counted_passages(  # type: ignore[no-untyped-def]
     )
     if not include_multiple_presence:
         condition = and_(condition, Passage.multiple_presence.is_(False))
-    if through_id is not None:
-        condition = and_(condition, Passage.id <= through_id)
     return condition
 
 
@@ -66,17 +63,6 @@ def unfinished_in_period(session: Session, bridge_id: int, start: datetime, end:
         Passage.measured_at >= start, Passage.measured_at < end,
     )
     return int(session.scalar(stmt) or 0)
-
-
-def last_processed_id(
-    session: Session, bridge_id: int, start: datetime, end: datetime, vehicle_class: str,
-    include_multiple_presence: bool,
-) -> int | None:
-    stmt = select(func.max(Passage.id)).where(
-        _counted_passages(bridge_id, start, end, include_multiple_presence),
-        Passage.vehicle_class == vehicle_class,
-    )
-    return session.scalar(stmt)
 
 
 def baseline_named(session: Session, bridge_id: int, name: str) -> Baseline | None:
@@ -96,16 +82,28 @@ def class_counts(
     return [(row[0], int(row[1])) for row in session.execute(stmt)]
 
 
-def daf_sums_by_cell(
-    session: Session,
-    bridge_id: int,
-    start: datetime,
-    end: datetime,
-    vehicle_class: str,
-    include_multiple_presence: bool,
-    through_id: int | None = None,
-) -> list[tuple[int, int, int, float, float]]:
-    """(sensor_id, velocity_bin, count, sum, sum of squares) of DAF over a period.
+def add_members(session: Session, baseline: Baseline, include_multiple_presence: bool) -> int:
+    """Record the processed passages of the baseline's period and class as its members.
+
+    Membership is stored, not re-derived: a passage committed later (ids on PostgreSQL
+    are not handed out in commit order) never joins a baseline built before it.
+    """
+    chosen = select(literal(baseline.id), Passage.id).where(
+        _counted_passages(baseline.bridge_id, baseline.period_start, baseline.period_end,
+                          include_multiple_presence),
+        Passage.vehicle_class == baseline.vehicle_class,
+    )
+    session.execute(insert(BaselineMember).from_select(["baseline_id", "passage_id"], chosen))
+    return count_members(session, baseline.id)
+
+
+def count_members(session: Session, baseline_id: int) -> int:
+    stmt = select(func.count()).select_from(BaselineMember).where(BaselineMember.baseline_id == baseline_id)
+    return int(session.scalar(stmt) or 0)
+
+
+def member_daf_sums(session: Session, baseline_id: int) -> list[tuple[int, int, int, float, float]]:
+    """(sensor_id, velocity_bin, count, sum, sum of squares) of DAF over a baseline's members.
 
     Sums, not means, come out of SQL: SQLite has no standard deviation, and the
     sums are what the accumulators hold, so both paths share one formula.
@@ -118,28 +116,15 @@ def daf_sums_by_cell(
             func.sum(PassageDaf.daf),
             func.sum(PassageDaf.daf * PassageDaf.daf),
         )
+        .join(BaselineMember, BaselineMember.passage_id == PassageDaf.passage_id)
         .join(Passage, Passage.id == PassageDaf.passage_id)
-        .where(
-            _counted_passages(bridge_id, start, end, include_multiple_presence, through_id),
-            Passage.vehicle_class == vehicle_class,
-            PassageDaf.daf.is_not(None),
-        )
+        .where(BaselineMember.baseline_id == baseline_id, Passage.status == "processed",
+               PassageDaf.daf.is_not(None))
         .group_by(PassageDaf.sensor_id, Passage.velocity_bin)
     )
     return [
         (int(r[0]), int(r[1]), int(r[2]), float(r[3]), float(r[4])) for r in session.execute(stmt)
     ]
-
-
-def count_passages(
-    session: Session, bridge_id: int, start: datetime, end: datetime, vehicle_class: str,
-    include_multiple_presence: bool, through_id: int | None = None,
-) -> int:
-    stmt = select(func.count()).select_from(Passage).where(
-        _counted_passages(bridge_id, start, end, include_multiple_presence, through_id),
-        Passage.vehicle_class == vehicle_class,
-    )
-    return int(session.scalar(stmt) or 0)
 
 
 def replace_bins(session: Session, baseline_id: int, bins: Sequence[BaselineBin]) -> None:
