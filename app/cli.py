@@ -43,7 +43,7 @@ def cmd_worker(args: argparse.Namespace, settings: Settings) -> int:
     from app.db.engine import build_engine, session_factory
     from app.worker.loop import Worker
 
-    engine = build_engine(settings.database_url)
+    engine = build_engine(settings.database_url, sqlite_busy_timeout_ms=settings.sqlite_busy_timeout_ms)
     worker = Worker(session_factory(engine), settings)
     stop = threading.Event()
 
@@ -70,7 +70,7 @@ def cmd_reprocess(args: argparse.Namespace, settings: Settings) -> int:
     from app.errors import ProblemError
     from app.worker.reprocess import reprocess_bridge
 
-    engine = build_engine(settings.database_url)
+    engine = build_engine(settings.database_url, sqlite_busy_timeout_ms=settings.sqlite_busy_timeout_ms)
     try:
         report = reprocess_bridge(
             session_factory(engine), settings, args.bridge, f1_hz=args.f1_hz, progress=not args.quiet

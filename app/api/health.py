@@ -13,8 +13,12 @@ router = APIRouter(tags=["operations"])
 
 
 @router.get("/healthz")
-def healthz() -> dict[str, str]:
-    """The process is up (says nothing of the database)."""
+async def healthz() -> dict[str, str]:
+    """The process is up (says nothing of the database).
+
+    ``async``: it runs on the event loop, never queued behind requests that hold the
+    thread pool waiting for a database lock, so a liveness probe sees the truth.
+    """
     return {"status": "ok"}
 
 
