@@ -14,7 +14,7 @@ from sqlalchemy import func, select
 
 from app.clock import utc_now
 from app.config import Settings
-from app.db.engine import build_engine, session_factory, unit_of_work
+from app.db.engine import unit_of_work
 from app.db.models import Bridge, DamageWindow, Passage, PassageDaf, WindowAccumulator
 from app.services.baselines import activate_baseline, create_baseline
 from app.worker.loop import Worker
@@ -24,13 +24,6 @@ from tests.scratch import di_from_scratch
 
 pytestmark = pytest.mark.slow
 DAY = timedelta(days=1)
-
-
-@pytest.fixture
-def factory(database_url: str):  # type: ignore[no-untyped-def]
-    engine = build_engine(database_url)
-    yield session_factory(engine)
-    engine.dispose()
 
 
 def run_workers(factory, settings: Settings, n: int, stop: threading.Event, errors: list):  # type: ignore[no-untyped-def]

@@ -8,7 +8,7 @@ import pytest
 from sqlalchemy import func, select
 
 from app.config import Settings
-from app.db.engine import build_engine, session_factory, unit_of_work
+from app.db.engine import unit_of_work
 from app.db.models import Bridge, DamageWindow, Passage, PassageDaf, WindowAccumulator
 from app.services.baselines import create_baseline
 from app.services.windows import window_bounds
@@ -18,13 +18,6 @@ from tests.factories import T0, fleet, make_bridge
 from tests.scratch import di_from_scratch
 
 DAY = timedelta(days=1)
-
-
-@pytest.fixture
-def factory(database_url: str):  # type: ignore[no-untyped-def]
-    engine = build_engine(database_url)
-    yield session_factory(engine)
-    engine.dispose()
 
 
 def settings_for(database_url: str, **overrides: object) -> Settings:
