@@ -18,7 +18,6 @@ import subprocess
 import sys
 import tempfile
 import time
-import uuid
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
@@ -26,15 +25,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import httpx  # noqa: E402
 import numpy as np  # noqa: E402
-from sqlalchemy import create_engine, insert, text  # noqa: E402
+from sqlalchemy import insert  # noqa: E402
 
 from app.db.engine import build_engine, session_factory, unit_of_work  # noqa: E402
 from app.db.migrate import upgrade_to_head  # noqa: E402
 from app.db.models import Baseline, BaselineBin, Bridge, DamageWindow, WindowAccumulator  # noqa: E402
 from app.services.damage_index import refresh_windows  # noqa: E402
 from tests.factories import make_bridge  # noqa: E402
+from pg_scratch import create_database, drop_database  # noqa: E402  (bench/ is on sys.path)
 
-ADMIN_URL = os.environ.get("SHM_BENCH_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
 TARGET_MS = 50.0
 N_WINDOWS = 365
 N_BINS = 40
@@ -47,19 +46,8 @@ def database(use_sqlite: bool) -> tuple[str, callable]:  # type: ignore[valid-ty
         url = f"sqlite:///{path}"
         upgrade_to_head(url)
         return url, lambda: None
-    name = f"shm_bench_{uuid.uuid4().hex[:8]}"
-    admin = create_engine(ADMIN_URL, isolation_level="AUTOCOMMIT")
-    with admin.connect() as connection:
-        connection.execute(text(f'CREATE DATABASE "{name}"'))
-    url = ADMIN_URL.rsplit("/", 1)[0] + f"/{name}"
-    upgrade_to_head(url)
-
-    def drop() -> None:
-        with admin.connect() as connection:
-            connection.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-        admin.dispose()
-
-    return url, drop
+    name, url = create_database()
+    return url, lambda: drop_database(name)
 
 
 def load_year(factory) -> int:  # type: ignore[no-untyped-def]

@@ -39,15 +39,14 @@ sys.path.insert(0, str(ROOT))
 import httpx
 import orjson
 from pydantic import BaseModel, ConfigDict
-from sqlalchemy import create_engine, text
 
 from app.api.schemas.passages import PassageIn
 from app.config import Settings
 from app.db.migrate import upgrade_to_head
 from app.services.ingestion import prepare_passage
 from tests.synthetic import bridge_body, passage_body
+from pg_scratch import create_database, drop_database  # noqa: E402  (bench/ is on sys.path)
 
-ADMIN_URL = os.environ.get("SHM_BENCH_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
 TARGET_PER_S = 150.0
 N_SAMPLES = 2000
 DECIMALS = 9  # ~400 KB bodies, as the issue states
@@ -63,24 +62,10 @@ def free_port() -> int:
 def postgres_database() -> tuple[str, str] | None:
     """A fresh migrated database: (name, url), or None if PostgreSQL does not answer."""
     try:
-        admin = create_engine(ADMIN_URL, isolation_level="AUTOCOMMIT", connect_args={"connect_timeout": 3})
-        name = f"shm_bench_ingest_{uuid.uuid4().hex[:8]}"
-        with admin.connect() as connection:
-            connection.execute(text(f'CREATE DATABASE "{name}"'))
-        admin.dispose()
+        return create_database("shm_bench_ingest")
     except Exception as exc:  # noqa: BLE001 - any failure means "no server"
         print(f"note: PostgreSQL unreachable ({type(exc).__name__}); PostgreSQL figures skipped")
         return None
-    url = ADMIN_URL.rsplit("/", 1)[0] + f"/{name}"
-    upgrade_to_head(url)
-    return name, url
-
-
-def drop_postgres_database(name: str) -> None:
-    admin = create_engine(ADMIN_URL, isolation_level="AUTOCOMMIT")
-    with admin.connect() as connection:
-        connection.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-    admin.dispose()
 
 
 def build_bodies(n: int, prefix: str) -> list[bytes]:
@@ -307,7 +292,7 @@ def main() -> None:
                 "pg-httpx", url, args.passages, args.concurrency, client_kind="httpx"
             )))
         finally:
-            drop_postgres_database(name)
+            drop_database(name)
     if not args.skip_sqlite or database is None:
         with tempfile.TemporaryDirectory() as tmp:
             url = f"sqlite:///{tmp}/bench.sqlite3"

@@ -19,47 +19,27 @@ import statistics
 import subprocess
 import sys
 import time
-import uuid
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
-from sqlalchemy import create_engine, func, select, text, update  # noqa: E402
+from sqlalchemy import func, select, update  # noqa: E402
 
 from app.analysis.passage import analyse_passage  # noqa: E402
 from app.config import Settings  # noqa: E402
 from app.db.engine import build_engine, session_factory, unit_of_work  # noqa: E402
-from app.db.migrate import upgrade_to_head  # noqa: E402
 from app.db.models import Bridge, DamageWindow, Passage, PassageDaf, WindowAccumulator  # noqa: E402
 from app.services.baselines import create_baseline  # noqa: E402
 from app.worker.loop import Worker  # noqa: E402
 from tests.factories import make_bridge, make_passage  # noqa: E402
 from tests.synthetic import synthetic_passage  # noqa: E402
+from pg_scratch import create_database, drop_database  # noqa: E402  (bench/ is on sys.path)
 
-ADMIN_URL = os.environ.get("SHM_BENCH_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
 TARGET_PER_S = 200.0
 N_SAMPLES = 2000
 T0 = datetime(2026, 1, 1, tzinfo=UTC)
-
-
-def fresh_database() -> tuple[str, str]:
-    name = f"shm_bench_{uuid.uuid4().hex[:8]}"
-    admin = create_engine(ADMIN_URL, isolation_level="AUTOCOMMIT")
-    with admin.connect() as connection:
-        connection.execute(text(f'CREATE DATABASE "{name}"'))
-    admin.dispose()
-    url = ADMIN_URL.rsplit("/", 1)[0] + f"/{name}"
-    upgrade_to_head(url)
-    return name, url
-
-
-def drop_database(name: str) -> None:
-    admin = create_engine(ADMIN_URL, isolation_level="AUTOCOMMIT")
-    with admin.connect() as connection:
-        connection.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-    admin.dispose()
 
 
 def load(factory, n: int) -> int:  # type: ignore[no-untyped-def]
@@ -130,7 +110,7 @@ def main() -> None:
     parser.add_argument("--passages", type=int, default=2000)
     args = parser.parse_args()
     n = args.passages
-    name, url = fresh_database()
+    name, url = create_database()
     engine = build_engine(url)
     factory = session_factory(engine)
     try:
