@@ -12,49 +12,33 @@ from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from datetime import datetime
 
-import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.analysis.damage_index import DamageIndex, damage_index, mean_and_std_from_sums
+from app.analysis.damage_index import DamageIndex, damage_index_from_cells
 from app.db.models import Baseline, Bridge, DamageWindow
 from app.db.repositories.baselines import baseline_cells
 from app.db.repositories.windows import accumulator_rows, windows_of
 
 
 def window_damage_index(bridge: Bridge, bins: Sequence, accumulators: Sequence) -> DamageIndex:
-    """Equation (10) for one window: dense (sensor, bin) cells built from stored rows.
+    """Equation (10) for one window from its stored rows.
 
     ``bins``: rows with sensor_id, velocity_bin, count, mean_daf (a baseline's);
-    ``accumulators``: rows with sensor_id, velocity_bin, count, sum_daf, sum_sq_daf.
+    ``accumulators``: rows with sensor_id, velocity_bin, count, sum_daf (one per cell of
+    the window and the baseline's class, so the cell mean is sum / count).
     """
-    sensor_row = {sensor.id: row for row, sensor in enumerate(bridge.sensors)}
-    velocity_bins = sorted({b.velocity_bin for b in bins} | {a.velocity_bin for a in accumulators})
-    column = {velocity_bin: col for col, velocity_bin in enumerate(velocity_bins)}
-    shape = (len(bridge.sensors), max(len(velocity_bins), 1))
-
-    baseline_mean = np.full(shape, np.nan)
-    baseline_count = np.zeros(shape, dtype=np.int64)
-    for b in bins:
-        if b.sensor_id in sensor_row:
-            baseline_mean[sensor_row[b.sensor_id], column[b.velocity_bin]] = b.mean_daf
-            baseline_count[sensor_row[b.sensor_id], column[b.velocity_bin]] = b.count
-
-    count = np.zeros(shape, dtype=np.int64)
-    total = np.zeros(shape)
-    total_sq = np.zeros(shape)
-    for a in accumulators:
-        if a.sensor_id in sensor_row:
-            cell = (sensor_row[a.sensor_id], column[a.velocity_bin])
-            count[cell] += a.count
-            total[cell] += a.sum_daf
-            total_sq[cell] += a.sum_sq_daf
-    window_mean, _ = mean_and_std_from_sums(count, total, total_sq)
-
-    return damage_index(
-        window_mean, count, baseline_mean, baseline_count,
-        sensor_groups=[sensor.sensor_group for sensor in bridge.sensors],
-        sensor_codes=[sensor.code for sensor in bridge.sensors],
+    code_of = {sensor.id: sensor.code for sensor in bridge.sensors}
+    baseline = {
+        (code_of[b.sensor_id], b.velocity_bin): (b.mean_daf, b.count)
+        for b in bins if b.sensor_id in code_of
+    }
+    window = {
+        (code_of[a.sensor_id], a.velocity_bin): (a.sum_daf / a.count, a.count)
+        for a in accumulators if a.sensor_id in code_of and a.count > 0
+    }
+    return damage_index_from_cells(
+        window, baseline, {sensor.code: sensor.sensor_group for sensor in bridge.sensors},
         min_passages_per_bin=bridge.min_passages_per_bin,
         min_dynamic_increment=bridge.min_dynamic_increment,
     )

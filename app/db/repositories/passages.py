@@ -117,10 +117,6 @@ def get_passage(session: Session, passage_id: int) -> Passage | None:
     return session.get(Passage, passage_id)
 
 
-def get_trace(session: Session, passage_id: int) -> PassageTrace | None:
-    return session.get(PassageTrace, passage_id)
-
-
 def dafs_by_passage(session: Session, passage_ids: Sequence[int]) -> dict[int, dict[str, float | None]]:
     """``{passage id: {sensor code: DAF}}`` for the given passages, in the bridge's sensor order."""
     if not passage_ids:
