@@ -46,19 +46,8 @@ def _feed_command(base_url: str, *extra: str) -> list[str]:
     return [sys.executable, "-m", "simulator.cli", "feed", "--url", base_url, *extra]
 
 
-def _existing_bridge(client: httpx.Client) -> int | None:
-    cursor = None
-    while True:
-        page = client.get("/v1/bridges", params={"limit": 200, **({"cursor": cursor} if cursor else {})}).json()
-        for bridge in page["items"]:
-            if bridge["name"] == DEMO_BRIDGE:
-                return int(bridge["id"])
-        cursor = page.get("next")
-        if not cursor:
-            return None
-
-
 def _register(base_url: str) -> int:
+    """The demo bridge's id; registering the same bridge again answers with the stored one."""
     out = subprocess.run(
         _feed_command(base_url, "--register", "--name", DEMO_BRIDGE, "--window-s", str(DEMO_WINDOW_S),
                       "--count", "0", "--json", "--quiet"),
@@ -105,7 +94,7 @@ class Orchestrator:
             with httpx.Client(base_url=self.base_url, timeout=30) as client:
                 if not _wait_until_up(client, self.stop):
                     return
-                bridge_id = _existing_bridge(client) or _register(self.base_url)
+                bridge_id = _register(self.base_url)
                 started = datetime.now(UTC) - timedelta(seconds=1)
                 _announce(self.base_url, bridge_id)
                 logger.info("demo: healthy traffic", extra={"passages": HEALTHY_PASSAGES})
