@@ -313,6 +313,8 @@ SPLIT_CASES = [
     b'{"strain_microstrain": {"A1": [1]}, "strain_microstrain": {"B1": [2]}}',  # twice: orjson decides
     b'{"x": {"strain_microstrain": {"A1": [1]}}}',  # not at the top level
     b'{"x\\"strain_microstrain": {"A1": [1]}}',  # inside a key
+    # Inside a key, and the real key spelt with an escape: the traces are not the real key's.
+    b'{"x\\"strain_microstrain": {"A1": [1]}, "strain\\u005fmicrostrain": {}}',
     b'{"s": "\\"strain_microstrain\\": {\\"A1\\": [1]}"}',  # inside a string
     b'{"strain_microstrain": {"A\\u0031": [1]}}',  # an escaped code
     b'{"strain_microstrain": {"A1": [1, 2]}, "k": [1]',  # malformed: refused like orjson
@@ -399,6 +401,115 @@ def test_the_split_trace_parser_agrees_with_orjson_on_generated_bodies() -> None
     def check(body: dict, indent: int | None) -> None:
         raw = json.dumps(body, indent=indent).encode()
         assert _plain(json_body.parse_passage_json(raw)) == orjson.loads(raw)
+
+    check()
+
+
+BATCH_SPLIT_CASES = [
+    b'{"passages": [{"passage_id": "a", "strain_microstrain": {"A1": [1, 2]}}, '
+    b'{"passage_id": "b", "strain_microstrain": {"A1": [3], "B2": []}}]}',
+    b'{"passages": [{"strain_microstrain": {}}, 7, "x", {"lane": 1}, {"strain_microstrain": {"A1": [1]}}]}',
+    b'{"passages": [{"strain_microstrain": {"A1": [1]}, "strain_microstrain": {"A1": [2]}}]}',  # twice
+    # A key inside a key's text, and the real key spelt with an escape, in one item.
+    b'{"passages": [{"q\\"strain_microstrain": {"A1": [1]}, "strain\\u005fmicrostrain": {"A1": [2]}}]}',
+    b'{"passages": [{"x": {"strain_microstrain": {"A1": [1]}}}]}',  # nested in an item
+    b'{"passages": [], "strain_microstrain": {"A1": [1]}}',  # beside the items
+    b'{"passages": {"strain_microstrain": {"A1": [1]}}}',  # not a list
+    b'[{"strain_microstrain": {"A1": [1]}}]',
+    b'{"passages": [{"strain_microstrain": {"A1": [1, 2]}}]',  # malformed
+    b'{"passages": [{"strain_microstrain": {"strain_microstrain": [1]}}]}',  # the key as a code
+]
+
+
+@pytest.mark.parametrize("raw", BATCH_SPLIT_CASES + SPLIT_CASES)
+def test_the_batch_parser_gives_what_orjson_gives(raw: bytes) -> None:
+    import orjson
+
+    from app.errors import ProblemError
+
+    try:
+        expected: object = orjson.loads(raw)
+    except orjson.JSONDecodeError:
+        expected = "error"
+    try:
+        got: object = _plain(json_body.parse_batch_json(raw))
+    except ProblemError:
+        got = "error"
+    assert got == expected
+
+
+def test_the_batch_parser_turns_every_items_traces_into_arrays() -> None:
+    import numpy as np
+    import orjson
+
+    body = {
+        "passages": [
+            passage_body(f"arr-{k}", MEASURED_AT, 20.0 + k, n_samples=200, decimals=9) for k in range(3)
+        ]
+    }
+    parsed = json_body.parse_batch_json(orjson.dumps(body))
+    traces = [v for item in parsed["passages"] for v in item["strain_microstrain"].values()]
+    assert traces and all(isinstance(v, np.ndarray) and v.dtype == np.float64 for v in traces)
+    assert _plain(parsed) == body
+
+
+def test_the_batch_parser_needs_a_fraction_of_the_memory_of_a_whole_parse() -> None:
+    """Traced peak while parsing a 4 MiB batch: about 14x the body parsed whole (a Python float
+    and its list slot per sample), under 1.5x split (float64 arrays, one trace as floats)."""
+    import tracemalloc
+
+    import orjson
+
+    body = orjson.dumps(
+        {
+            "passages": [
+                passage_body(f"m-{k}", MEASURED_AT, 20.0 + k, n_samples=4000, decimals=15, seed=k)
+                for k in range(4)
+            ]
+        }
+    )
+    peaks = {}
+    for parse in (json_body.parse_json, json_body.parse_batch_json):
+        tracemalloc.start()
+        try:
+            parsed = parse(body)
+            peaks[parse.__name__] = tracemalloc.get_traced_memory()[1] / len(body)
+        finally:
+            tracemalloc.stop()
+        del parsed
+    assert peaks["parse_json"] > 4.0
+    assert peaks["parse_batch_json"] < 1.5, peaks
+
+
+def test_the_batch_parser_agrees_with_orjson_on_generated_batches() -> None:
+    import json
+
+    import orjson
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    scalars = st.none() | st.booleans() | st.integers(-(2**40), 2**40) | st.text(max_size=6)
+    values = st.recursive(
+        scalars,
+        lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=4), c, max_size=3),
+        max_leaves=6,
+    )
+    codes = st.sampled_from(["A1", "B2", 'q"', "strain_microstrain"]) | st.text(max_size=4)
+    traces = st.lists(st.integers(-1000, 1000) | st.floats(-1e6, 1e6), max_size=4) | values
+    items = st.dictionaries(
+        st.sampled_from(["passage_id", "strain_microstrain", "x"]) | st.text(max_size=4),
+        st.dictionaries(codes, traces, max_size=3) | values,
+        max_size=3,
+    )
+    batches = st.dictionaries(
+        st.sampled_from(["passages", "strain_microstrain"]), st.lists(items | values, max_size=4) | values
+    )
+
+    @settings(max_examples=300, deadline=None)
+    @given(body=batches, indent=st.sampled_from([None, 1]))
+    def check(body: dict, indent: int | None) -> None:
+        raw = json.dumps(body, indent=indent).encode()
+        assert _plain(json_body.parse_batch_json(raw)) == orjson.loads(raw)
 
     check()
 

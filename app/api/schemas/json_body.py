@@ -9,6 +9,8 @@ what was wrong, and the parsed object goes to the resource's pydantic model.
 from __future__ import annotations
 
 import re
+import secrets
+from collections.abc import Callable
 from typing import Annotated, Any
 
 import numpy as np
@@ -138,14 +140,36 @@ def parse_passage_json(body: bytes | bytearray) -> Any:
     Python float per sample (about 32 bytes each), about 5 times the body at its peak. Here the
     ``strain_microstrain`` object is located in the raw bytes and each trace is parsed (by
     orjson, so as strictly) and turned into an array before the next; the other fields are parsed
-    with the traces object replaced by ``{}``. The peak is then the body plus one trace.
+    with the traces object replaced by a marker string. The peak is then the body plus one trace.
 
     Anything unusual (the key twice, a code with an escape, nested arrays, a key inside another
     object...) falls back to `parse_json` of the whole body, whose result and errors are the
     reference: this function returns the same values or falls back (tested on generated bodies).
     """
-    split = _parse_with_split_traces(body)
+    split = _parse_with_split_traces(body, _root_as_item)
     return parse_json(body) if split is None else split
+
+
+def parse_batch_json(body: bytes | bytearray) -> Any:
+    """A batch body ``{"passages": [...]}`` parsed as `parse_passage_json` parses one passage.
+
+    Every item's ``strain_microstrain`` object is located in the raw bytes and parsed trace by
+    trace into arrays; the rest of the batch (the items' scalar fields) is parsed once with each
+    traces object replaced by a marker, and each marker must be found again as an item's
+    ``strain_microstrain``, in order, or the whole body falls back to `parse_json`. Parsed whole,
+    a batch cost about 5 times its body; split, about the body plus its samples as float64.
+    """
+    split = _parse_with_split_traces(body, _batch_items)
+    return parse_json(body) if split is None else split
+
+
+def _root_as_item(rest: Any) -> list[dict[str, Any]] | None:
+    return [rest] if isinstance(rest, dict) else None
+
+
+def _batch_items(rest: Any) -> list[dict[str, Any]] | None:
+    items = rest.get("passages") if isinstance(rest, dict) else None
+    return [item for item in items if isinstance(item, dict)] if isinstance(items, list) else None
 
 
 def _numbers_as_array(series: Any) -> Any:
@@ -154,50 +178,87 @@ def _numbers_as_array(series: Any) -> Any:
     return series  # not a list of numbers: left for the validation to name what is wrong
 
 
-def _parse_with_split_traces(body: bytes | bytearray) -> dict[str, Any] | None:
-    if body.count(_STRAIN_KEY) != 1:
+def _parse_with_split_traces(
+    body: bytes | bytearray, items_of: Callable[[Any], list[dict[str, Any]] | None]
+) -> Any:
+    """`body` parsed with every ``strain_microstrain`` object split out, or None (fall back).
+
+    `items_of` names the objects of the parsed rest that may hold traces (the root, or the
+    batch's items); each split-out object must come back as one of theirs, in byte order.
+    """
+    n_keys = body.count(_STRAIN_KEY)
+    if n_keys == 0:
         return None
-    opened = _OBJECT_OPEN.match(body, body.find(_STRAIN_KEY) + len(_STRAIN_KEY))
+    # A marker no body can hold by chance: a client cannot make its own text pass for traces.
+    marker = secrets.token_hex(16)
+    segments: list[bytes] = []
+    split: list[dict[str, Any]] = []
+    view = memoryview(body)
+    try:
+        position = 0
+        key_at = body.find(_STRAIN_KEY)
+        while key_at >= 0:
+            found = _traces_after_key(body, view, key_at + len(_STRAIN_KEY))
+            if found is None:
+                return None
+            traces, object_start, object_end = found
+            segments += [bytes(view[position:object_start]), b'"%s-%d"' % (marker.encode(), len(split))]
+            split.append(traces)
+            position = object_end
+            key_at = body.find(_STRAIN_KEY, position)
+        segments.append(bytes(view[position:]))
+    finally:
+        view.release()
+    if len(split) != n_keys:
+        return None  # a key inside a traces object: rare, left to the whole parse
+    try:
+        rest = orjson.loads(b"".join(segments))
+    except orjson.JSONDecodeError:
+        return None
+    items = items_of(rest)
+    if items is None:
+        return None
+    n_found = 0
+    for item in items:
+        if n_found < len(split) and item.get("strain_microstrain") == f"{marker}-{n_found}":
+            item["strain_microstrain"] = split[n_found]
+            n_found += 1
+    return rest if n_found == len(split) else None
+
+
+def _traces_after_key(
+    body: bytes | bytearray, view: memoryview, after_key: int
+) -> tuple[dict[str, Any], int, int] | None:
+    """The traces object that follows a ``"strain_microstrain"`` key ending at `after_key`,
+    parsed trace by trace: (traces, start, end) of the object in `body`, or None."""
+    opened = _OBJECT_OPEN.match(body, after_key)
     if opened is None:
         return None
     object_start = opened.end() - 1
     traces: dict[str, Any] = {}
-    view = memoryview(body)
     position = opened.end()
     closed = _OBJECT_CLOSE.match(body, position)
     if closed is not None:
-        object_end = closed.end()
-    else:
-        while True:
-            member = _TRACE_MEMBER.match(body, position)
-            if member is None:
-                return None
-            code = member.group(1).decode("ascii")
-            array_start = member.end() - 1
-            array_end = body.find(b"]", array_start)
-            if code in traces or array_end < 0:
-                return None
-            try:
-                traces[code] = _numbers_as_array(orjson.loads(view[array_start : array_end + 1]))
-            except orjson.JSONDecodeError:
-                return None
-            after = _AFTER_TRACE.match(body, array_end + 1)
-            if after is None:
-                return None
-            position = after.end()
-            if after.group(1) == b"}":
-                object_end = position
-                break
-    try:
-        rest = orjson.loads(bytes(view[:object_start]) + b"{}" + bytes(view[object_end:]))
-    except orjson.JSONDecodeError:
-        return None
-    finally:
-        view.release()
-    if not isinstance(rest, dict) or rest.get("strain_microstrain") != {}:
-        return None
-    rest["strain_microstrain"] = traces
-    return rest
+        return traces, object_start, closed.end()
+    while True:
+        member = _TRACE_MEMBER.match(body, position)
+        if member is None:
+            return None
+        code = member.group(1).decode("ascii")
+        array_start = member.end() - 1
+        array_end = body.find(b"]", array_start)
+        if code in traces or array_end < 0:
+            return None
+        try:
+            traces[code] = _numbers_as_array(orjson.loads(view[array_start : array_end + 1]))
+        except orjson.JSONDecodeError:
+            return None
+        after = _AFTER_TRACE.match(body, array_end + 1)
+        if after is None:
+            return None
+        position = after.end()
+        if after.group(1) == b"}":
+            return traces, object_start, position
 
 
 async def read_passage_json_body(request: Request) -> Any:
@@ -214,8 +275,12 @@ async def read_json_body(request: Request) -> Any:
 
 
 async def read_batch_json_body(request: Request) -> Any:
-    """As `read_json_body` with the batch's bound on values."""
-    return await _read_json(request, request.app.state.settings.max_values_per_batch)
+    """As `read_json_body` with the batch's bound on values, its items' traces parsed into
+    float64 arrays one at a time (`parse_batch_json`)."""
+    require_json_content_type(request)
+    body = await read_body(request)
+    check_value_count(body, request.app.state.settings.max_values_per_batch)
+    return parse_batch_json(body)
 
 
 JsonBody = Annotated[Any, Depends(read_json_body)]
