@@ -8,7 +8,8 @@ A DAF exists only where the static peak is clearly positive. When ``max static_i
 all samples), or at most ``min_static_microstrain``, the sensor's DAF is NaN: a sensor in
 compression only, a dead or disconnected gauge, or one that the vehicle barely loads would give a
 ratio of noise to noise. The passage-wide reference (rather than the sensor's own peak) is what
-lets a flat, noise-only channel be recognised.
+lets a flat, noise-only channel be recognised. A constant trace (a gauge stuck at an offset) has
+no DAF either. `no_daf_reasons` says which of these applies to each sensor without one.
 """
 
 from __future__ import annotations
@@ -16,7 +17,15 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["DEFAULT_MIN_STATIC_FRACTION", "DEFAULT_MIN_STATIC_MICROSTRAIN", "dynamic_amplification"]
+__all__ = [
+    "DEFAULT_MIN_STATIC_FRACTION",
+    "DEFAULT_MIN_STATIC_MICROSTRAIN",
+    "REASON_CONSTANT",
+    "REASON_NO_TENSION",
+    "REASON_SMALL_STATIC",
+    "dynamic_amplification",
+    "no_daf_reasons",
+]
 
 DEFAULT_MIN_STATIC_FRACTION = 0.05
 """Static peak below 5 % of the passage's largest static magnitude: no DAF."""
@@ -67,6 +76,64 @@ def dynamic_amplification(
     reference = float(np.max(np.abs(static_2d))) if static_2d.size else 0.0
     threshold = max(min_static_fraction * reference, min_static_microstrain)
     daf = np.full(peak_static.shape, np.nan)
-    valid = peak_static > threshold
+    # A constant trace (a gauge stuck at an offset) has a "static peak" and no response at all.
+    valid = (peak_static > threshold) & (np.ptp(total_2d, axis=-1) > 0)
     daf[valid] = peak_total[valid] / peak_static[valid]
     return daf
+
+
+REASON_CONSTANT = "constant trace: no strain recorded, a dead or disconnected gauge?"
+REASON_NO_TENSION = "no tension peak: the static strain is compression only; strain is tension positive"
+REASON_SMALL_STATIC = "static peak under {percent:g} % of the passage's largest static strain: barely loaded"
+
+
+def no_daf_reasons(
+    total: ArrayLike,
+    static: ArrayLike,
+    *,
+    min_static_fraction: float = DEFAULT_MIN_STATIC_FRACTION,
+    min_static_microstrain: float = DEFAULT_MIN_STATIC_MICROSTRAIN,
+) -> list[str | None]:
+    """Why each sensor of `dynamic_amplification` has no DAF (None where it has one).
+
+    The same thresholds as `dynamic_amplification`, read in the order an engineer checks a
+    channel: a constant trace (nothing recorded); a static peak under the threshold while the
+    static compression exceeds it (the sensor is in compression only, or the vendor's sign is
+    reversed); otherwise a static response under the threshold either way (a sensor that the
+    vehicle barely loads, or noise only).
+
+    Parameters
+    ----------
+    total, static, min_static_fraction, min_static_microstrain
+        As `dynamic_amplification`.
+
+    Returns
+    -------
+    list of (str or None), one per sensor
+
+    Examples
+    --------
+    >>> total = np.array([[0.0, 1.0, 3.0, 1.0], [0.0, -1.0, -3.0, -1.0], [2.0, 2.0, 2.0, 2.0]])
+    >>> static = np.array([[0.0, 1.0, 2.0, 1.0], [0.0, -1.0, -2.0, -1.0], [2.0, 2.0, 2.0, 2.0]])
+    >>> [reason and reason.split(":")[0] for reason in no_daf_reasons(total, static)]
+    [None, 'no tension peak', 'constant trace']
+    """
+    total_2d = np.atleast_2d(np.asarray(total, dtype=np.float64))
+    static_2d = np.atleast_2d(np.asarray(static, dtype=np.float64))
+    defined = np.isfinite(
+        dynamic_amplification(
+            total_2d,
+            static_2d,
+            min_static_fraction=min_static_fraction,
+            min_static_microstrain=min_static_microstrain,
+        )
+    )
+    reference = float(np.max(np.abs(static_2d))) if static_2d.size else 0.0
+    threshold = max(min_static_fraction * reference, min_static_microstrain)
+    constant = np.ptp(total_2d, axis=-1) == 0
+    no_tension = -static_2d.min(axis=-1) > threshold
+    small = REASON_SMALL_STATIC.format(percent=100 * min_static_fraction)
+    return [
+        None if ok else REASON_CONSTANT if flat else REASON_NO_TENSION if negative else small
+        for ok, flat, negative in zip(defined, constant, no_tension, strict=True)
+    ]

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from app.analysis.binning import velocity_bin
-from app.analysis.daf import dynamic_amplification
+from app.analysis.daf import dynamic_amplification, no_daf_reasons
 from app.analysis.static_estimate import filter_span_samples, moving_average_static
 from app.analysis.vehicle_class import DEFAULT_GROUP_GAP_M, vehicle_class
 
@@ -35,12 +35,15 @@ class PassageAnalysis:
         Axle-group pattern, e.g. "1+1+3".
     filter_span_samples : int
         Odd moving-average span used, samples.
+    no_daf_reasons : tuple of (str or None), one per sensor
+        Why a sensor has no DAF (`app.analysis.daf.no_daf_reasons`); None where it has one.
     """
 
     daf: NDArray[np.float64]
     velocity_bin: int
     vehicle_class: str
     filter_span_samples: int
+    no_daf_reasons: tuple[str | None, ...] = ()
 
 
 def analyse_passage(
@@ -98,9 +101,13 @@ def analyse_passage(
             f"(one natural period at {f1_hz:g} Hz and {sampling_rate_hz:g} Hz sampling)"
         )
     static = moving_average_static(strain, span)
+    daf = dynamic_amplification(strain, static)
+    # Reasons only where a DAF is missing: the usual passage pays nothing for them.
+    reasons = no_daf_reasons(strain, static) if np.isnan(daf).any() else [None] * len(daf)
     return PassageAnalysis(
-        daf=dynamic_amplification(strain, static),
+        daf=daf,
         velocity_bin=velocity_bin(speed_m_s, velocity_bin_width_m_s),
         vehicle_class=vehicle_class(axle_spacings_m, group_gap_m),
         filter_span_samples=span,
+        no_daf_reasons=tuple(reasons),
     )

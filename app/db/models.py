@@ -134,6 +134,11 @@ class Passage(Base):
     f1_reason: Mapped[str | None] = mapped_column(
         String(300), nullable=True, doc="Why there is no f1 (null when there is one or before processing)."
     )
+    daf_reason: Mapped[str | None] = mapped_column(
+        String(500),
+        nullable=True,
+        doc="Which sensors have no DAF and why (null when every sensor has one or before processing).",
+    )
 
     __table_args__ = (
         UniqueConstraint("bridge_id", "vendor_passage_id"),

@@ -33,7 +33,13 @@ from app.db.repositories import bridges as bridges_repo
 from app.db.repositories import passages as repo
 from app.errors import Conflict, ExistingResource, InvalidInput, NotFound, ProblemError, field_error
 from app.services.bridges import require_bridge
-from app.services.passage_input import PassageInput, canonical_digest, cross_field_errors, vendor_scalars
+from app.services.passage_input import (
+    PassageInput,
+    canonical_digest,
+    cross_field_errors,
+    no_response_errors,
+    vendor_scalars,
+)
 
 TRACE_DTYPE = np.dtype("<f4")  # float32 little-endian: what the analysis reads back
 
@@ -102,6 +108,8 @@ def prepare_passage(
         strain_f64 = np.fromiter(
             itertools.chain.from_iterable(rows), dtype=np.float64, count=len(rows) * n_samples
         ).reshape(len(rows), n_samples)
+    if errors := no_response_errors(strain_f64):
+        raise InvalidInput("The passage recorded no strain; see 'errors'.", errors=errors)
     # Values are bounded (|strain| <= 1e6) by the schema, so float32 cannot overflow.
     traces = strain_f64.astype(TRACE_DTYPE)
     return PreparedPassage(

@@ -192,3 +192,27 @@ def trace_errors(
                 )
             )
     return errors
+
+
+def no_response_errors(strain_f64: np.ndarray) -> list[dict[str, Any]]:
+    """An error when every trace is constant (all zero, or each stuck at one value).
+
+    Such a passage recorded no strain at all: it can have no DAF and no f1, now or on any
+    reprocessing, so the vendor is told at once (a logger or acquisition fault) instead of the
+    passage ending ``processed`` with nothing in it. One dead gauge among live ones is data: that
+    passage is accepted and the gauge's DAF is null with its reason (``daf_reason``).
+
+    Parameters
+    ----------
+    strain_f64 : ndarray, shape (n_sensors, n_samples), float64
+    """
+    if strain_f64.size == 0 or np.ptp(strain_f64, axis=1).any():
+        return []
+    what = "all zero" if not strain_f64.any() else "each constant"
+    return [
+        field_error(
+            ["body", "strain_microstrain"],
+            f"every trace is {what}: no strain was recorded, so there is no DAF to compute",
+            "no_dynamic_response",
+        )
+    ]

@@ -58,6 +58,8 @@ class AnalysedPassage:
     f1_quality_db: float | None = None
     f1_reason: str | None = None
     temperature_c: float | None = None
+    #: Why some sensors have no DAF (`app.worker.processing.missing_daf_reason`); None if all do.
+    daf_reason: str | None = None
 
 
 @dataclass(frozen=True)
@@ -176,6 +178,7 @@ def _record_results(
                 r.f1_standard_error_hz,
                 r.f1_quality_db,
                 r.f1_reason,
+                r.daf_reason,
             )
             for r in results
         ],

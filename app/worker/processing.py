@@ -54,6 +54,35 @@ def passage_f1(strain: np.ndarray, passage: ClaimedPassage) -> F1Estimate:
         return F1Estimate(None, None, None, None, None, None, 0, f"{REASON_FIT_FAILED}: {exc}")
 
 
+#: Longest `daf_reason` stored (the column's size).
+MAX_DAF_REASON_CHARS = 500
+#: Sensor codes named per reason before "and N more".
+MAX_CODES_NAMED = 12
+
+
+def missing_daf_reason(codes: Sequence[str], reasons: Sequence[str | None]) -> str | None:
+    """One sentence on the passage's sensors without a DAF, by reason; None when all have one.
+
+    E.g. "no DAF at 15 of 15 sensors: A1, A2, ... (no tension peak: ...)": what a vendor reads
+    to find a reversed sign or a dead gauge, and an engineer to see why a passage counts for
+    nothing in the DI.
+    """
+    by_reason: dict[str, list[str]] = {}
+    for code, reason in zip(codes, reasons, strict=True):
+        if reason is not None:
+            by_reason.setdefault(reason, []).append(code)
+    if not by_reason:
+        return None
+    n_missing = sum(map(len, by_reason.values()))
+    parts = []
+    for reason, named in by_reason.items():
+        shown = ", ".join(named[:MAX_CODES_NAMED])
+        more = f" and {len(named) - MAX_CODES_NAMED} more" if len(named) > MAX_CODES_NAMED else ""
+        parts.append(f"{shown}{more} ({reason})")
+    text = f"no DAF at {n_missing} of {len(codes)} sensors: " + "; ".join(parts)
+    return text[:MAX_DAF_REASON_CHARS]
+
+
 def analyse_one(
     passage: ClaimedPassage, layout: SensorLayout, include_multiple_presence: bool
 ) -> AnalysedPassage:
@@ -89,6 +118,7 @@ def analyse_one(
         f1_quality_db=f1.snr_db if f1.snr_db is None or np.isfinite(f1.snr_db) else None,
         f1_reason=None if f1.reason is None else f1.reason[:300],
         temperature_c=passage.temperature_c,
+        daf_reason=missing_daf_reason(passage.trace.sensor_codes, result.no_daf_reasons),
     )
 
 

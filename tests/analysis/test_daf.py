@@ -107,3 +107,30 @@ def test_all_zero_passage_has_no_daf_anywhere():
 def test_shape_mismatch_is_an_error():
     with pytest.raises(ValueError):
         dynamic_amplification(np.zeros((2, 10)), np.zeros((2, 11)))
+
+
+def test_each_missing_daf_gets_its_reason_by_hand_computed_records() -> None:
+    """Four 5-sample sensors, static = total (span 1): the thresholds read by hand.
+
+    Largest |static| in the passage: 10 (sensor 0), so the relative threshold is 0.5 microstrain.
+    0: peak 10 -> DAF 1; 1: all zero -> constant; 2: peaks at 0, else negative -> no tension;
+    3: peak 0.4 < 0.5 -> too small. A constant trace stuck at 7 has a "static peak" of 7 but no
+    DAF (it was 1.0 before: a stuck gauge counted as a perfectly static response).
+    """
+    from app.analysis.daf import REASON_CONSTANT, REASON_NO_TENSION, no_daf_reasons
+
+    total = np.array(
+        [
+            [0.0, 5.0, 10.0, 5.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0, 0.0],
+            [0.0, -5.0, -10.0, -5.0, 0.0],
+            [0.0, 0.2, 0.4, 0.2, 0.0],
+            [7.0, 7.0, 7.0, 7.0, 7.0],
+        ]
+    )
+    daf = dynamic_amplification(total, total)
+    assert daf[0] == 1.0 and np.isnan(daf[1:]).all()
+    reasons = no_daf_reasons(total, total)
+    assert reasons[:3] == [None, REASON_CONSTANT, REASON_NO_TENSION]
+    assert reasons[3] is not None and "under 5 %" in reasons[3]
+    assert reasons[4] == REASON_CONSTANT

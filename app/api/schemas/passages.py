@@ -134,7 +134,12 @@ class PassageRead(BaseModel):
     window_start: datetime | None
     processed_at: datetime | None
     daf: dict[str, float | None] | None = Field(
-        description="DAF per sensor code once processed (null where no static response)."
+        description="DAF per sensor code once processed (null where no static response; see daf_reason)."
+    )
+    daf_reason: str | None = Field(
+        default=None,
+        description="Once processed, which sensors have no DAF and why (a constant trace, no tension "
+        "peak, a static peak too small); null when every sensor has one.",
     )
     f1_hz: float | None = Field(
         default=None,
@@ -192,6 +197,7 @@ def passage_read(view: PassageView) -> PassageRead:
         window_start=passage.window_start,
         processed_at=passage.processed_at,
         daf=view.daf_by_code,
+        daf_reason=passage.daf_reason,
         f1_hz=passage.f1_hz,
         f1_standard_error_hz=passage.f1_standard_error_hz,
         f1_quality_db=passage.f1_quality_db,

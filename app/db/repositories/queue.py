@@ -320,13 +320,17 @@ _FINISH_PG = text(f"""
         vehicle_class = v.vehicle_class, window_start = v.window_start,
         filter_span_samples = v.filter_span_samples,
         f1_hz = v.f1_hz, f1_standard_error_hz = v.f1_se, f1_quality_db = v.f1_db, f1_reason = v.f1_reason,
+        daf_reason = v.daf_reason,
         claim_token = NULL, lease_expires_at = NULL, last_error = NULL
     FROM unnest(
         CAST(:id AS bigint[]), CAST(:velocity_bin AS integer[]), CAST(:vehicle_class AS varchar[]),
         CAST(:window_start AS timestamptz[]), CAST(:filter_span_samples AS integer[]),
         CAST(:f1_hz AS double precision[]), CAST(:f1_se AS double precision[]),
-        CAST(:f1_db AS double precision[]), CAST(:f1_reason AS varchar[])
-    ) AS v(id, velocity_bin, vehicle_class, window_start, filter_span_samples, f1_hz, f1_se, f1_db, f1_reason)
+        CAST(:f1_db AS double precision[]), CAST(:f1_reason AS varchar[]), CAST(:daf_reason AS varchar[])
+    ) AS v(
+        id, velocity_bin, vehicle_class, window_start, filter_span_samples, f1_hz, f1_se, f1_db, f1_reason,
+        daf_reason
+    )
     WHERE p.id = v.id AND p.id IN (SELECT id FROM mine)
     RETURNING p.id
 """)
@@ -346,6 +350,7 @@ class PassageResult:
     f1_standard_error_hz: float | None = None
     f1_quality_db: float | None = None
     f1_reason: str | None = None
+    daf_reason: str | None = None
 
 
 def finish_passages(
@@ -375,6 +380,7 @@ def finish_passages(
                 "f1_se": [r.f1_standard_error_hz for r in results],
                 "f1_db": [r.f1_quality_db for r in results],
                 "f1_reason": [r.f1_reason for r in results],
+                "daf_reason": [r.daf_reason for r in results],
             },
         )
         return {row[0] for row in rows}
@@ -397,6 +403,7 @@ def finish_passages(
                 f1_standard_error_hz=bindparam("f1_se"),
                 f1_quality_db=bindparam("f1_db"),
                 f1_reason=bindparam("f1_reason"),
+                daf_reason=bindparam("daf_reason"),
                 claim_token=None,
                 lease_expires_at=None,
                 last_error=None,
@@ -412,6 +419,7 @@ def finish_passages(
                     "f1_se": r.f1_standard_error_hz,
                     "f1_db": r.f1_quality_db,
                     "f1_reason": r.f1_reason,
+                    "daf_reason": r.daf_reason,
                 }
                 for r in chosen
             ],
