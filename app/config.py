@@ -73,6 +73,23 @@ class Settings(BaseSettings):
 
     # Worker.
     worker_batch_size: int = Field(default=25, gt=0, le=500)
+    worker_max_batch_size: int = Field(
+        default=100,
+        gt=0,
+        le=500,
+        description="While the queue stays deep (each claim came back full), a worker doubles its "
+        "claim up to this many passages: the round trips of a batch are per batch, not per passage, "
+        "so under load, when every round trip waits for a core, a larger batch keeps the rate up. "
+        "Below worker_batch_size it is worker_batch_size.",
+    )
+    embedded_api_nice: int = Field(
+        default=10,
+        ge=0,
+        le=19,
+        description="With the embedded worker (`shm serve` without --no-worker), the API process "
+        "lowers its own CPU priority by this much after starting the worker, so that under a load "
+        "that takes every core the worker keeps processing (0: both at the same priority).",
+    )
     worker_poll_interval_s: float = Field(default=0.5, gt=0)
     worker_lease_s: float = Field(
         default=60.0,

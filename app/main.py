@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import signal
 import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from pathlib import Path
 from typing import Any, cast
 
 import anyio.to_thread
@@ -68,6 +70,26 @@ def run_embedded_worker(settings: Settings, stop: Any, parent_pid: int) -> None:
         engine.dispose()
 
 
+def lower_own_priority(increment: int) -> int:
+    """Raise this process's nice value by `increment` (all its threads); return the new value.
+
+    The embedded worker is a child process at the server's original priority; lowered, the API
+    process yields the cores to it when both want them, and takes them all when the worker
+    idles. Linux sets a nice value per thread (``setpriority(PRIO_PROCESS, tid)``) and a new
+    thread inherits its creator's, so every existing thread is lowered and later ones follow.
+    Raising the worker instead would need privileges; lowering one's own never does.
+    """
+    if increment <= 0:
+        return os.getpriority(os.PRIO_PROCESS, 0)
+    tasks = Path("/proc/self/task")
+    if not tasks.is_dir():  # not Linux: the whole process at once
+        return os.nice(increment)
+    for tid in (int(t.name) for t in tasks.iterdir()):
+        with contextlib.suppress(OSError):  # a thread that has just ended
+            os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid) + increment))
+    return os.getpriority(os.PRIO_PROCESS, 0)
+
+
 def create_app(settings: Settings | None = None, *, run_worker: bool = False) -> FastAPI:
     """The API; with ``run_worker`` a worker process runs beside it (the embedded setup)."""
     settings = settings or get_settings()
@@ -88,6 +110,8 @@ def create_app(settings: Settings | None = None, *, run_worker: bool = False) ->
             )
             process.start()
             worker = (process, stop)
+            # After the start: the worker keeps the priority the server was given.
+            lower_own_priority(settings.embedded_api_nice)
         # Webhooks go out wherever passages are processed (here, or in `shm worker`).
         delivery = None
         if run_worker:

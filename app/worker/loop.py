@@ -53,6 +53,7 @@ class Worker:
         self.bridge_id = bridge_id
         self.token = str(uuid.uuid4())
         self.cache = WorkerCache()
+        self.claim_size = settings.worker_batch_size
 
     def claim(self) -> tuple[list[ClaimedPassage], dict[int, SensorLayout]]:
         """Claim and load a batch; the claim commits before any processing starts.
@@ -64,7 +65,7 @@ class Worker:
             claimed = claim_and_load(
                 session,
                 token=self.token,
-                limit=self.settings.worker_batch_size,
+                limit=self.claim_size,
                 lease_s=self.settings.worker_lease_s,
                 max_attempts=self.settings.worker_max_attempts,
                 bridge_id=self.bridge_id,
@@ -79,7 +80,9 @@ class Worker:
         the claims are then given back without counting an attempt, since a passage is
         not at fault for the database's trouble; the caller backs off.
         """
+        asked = self.claim_size
         claimed, layouts = self.claim()
+        self.claim_size = self._next_claim_size(asked, len(claimed))
         if not claimed:
             return BatchOutcome(0, 0, 0)
         ids = [p.passage_id for p in claimed]
@@ -94,6 +97,19 @@ class Worker:
             extra={"claimed": len(ids), "processed": written, "failed": len(failures)},
         )
         return BatchOutcome(len(ids), written, len(failures))
+
+    def _next_claim_size(self, asked: int, claimed: int) -> int:
+        """Double the claim after a full one (the queue is deep), up to `worker_max_batch_size`;
+        back to `worker_batch_size` after one that was not full.
+
+        A batch costs the same ~11 round trips whatever its size (every write is one statement
+        over arrays); under load each round trip waits for a core, and the worker's rate fell
+        with them. Small batches again as soon as the queue is shallow keep the latency of a
+        single passage and the size of a batch that a crash puts back (bisection) small.
+        """
+        if claimed < asked:
+            return self.settings.worker_batch_size
+        return min(2 * asked, max(self.settings.worker_max_batch_size, self.settings.worker_batch_size))
 
     def _give_back(self, ids: list[int]) -> None:
         try:

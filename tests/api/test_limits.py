@@ -514,6 +514,31 @@ def test_the_batch_parser_agrees_with_orjson_on_generated_batches() -> None:
     check()
 
 
+def test_lowering_the_api_priority_reaches_every_thread_and_the_threads_started_later() -> None:
+    """In a child interpreter (a nice value cannot be taken back without privileges)."""
+    import subprocess
+    import sys
+
+    script = """
+import os, threading
+from app.main import lower_own_priority
+base = os.getpriority(os.PRIO_PROCESS, 0)
+ready, done, tids = threading.Event(), threading.Event(), []
+def park():
+    tids.append(threading.get_native_id()); ready.set(); done.wait()
+before = threading.Thread(target=park); before.start(); ready.wait()
+lower_own_priority(3)
+ready.clear(); after = threading.Thread(target=park); after.start(); ready.wait()
+print(base, *(os.getpriority(os.PRIO_PROCESS, t) for t in [threading.get_native_id(), *tids]))
+done.set()
+"""
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60, check=True
+    )
+    base, *nices = map(int, out.stdout.split())
+    assert nices == [min(19, base + 3)] * 3
+
+
 def test_the_default_limit_is_smaller_on_sqlite_whose_write_lock_the_worker_shares() -> None:
     assert concurrency_limit(Settings(database_url="sqlite:///x.sqlite3")) == 4
     assert concurrency_limit(Settings(database_url="postgresql+psycopg://h/db")) == 16

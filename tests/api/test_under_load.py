@@ -232,6 +232,13 @@ def test_the_embedded_worker_is_a_child_process_that_processes_and_stops_with_th
                 assert time.monotonic() < deadline, "the embedded worker did not process the passage"
                 time.sleep(0.2)
             assert status == "processed"
+        # The API yields the cores to its worker: every API thread (request threads included)
+        # runs SHM_EMBEDDED_API_NICE (10) lower, the worker at the priority it was started with.
+        base = os.getpriority(os.PRIO_PROCESS, 0)
+        threads = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+        assert len(threads) > 1
+        assert {os.getpriority(os.PRIO_PROCESS, t) for t in threads} == {min(19, base + 10)}
+        assert {os.getpriority(os.PRIO_PROCESS, w) for w in workers} == {base}
     deadline = time.monotonic() + 10
     while any(Path(f"/proc/{child}").exists() for child in workers):
         assert time.monotonic() < deadline, "the worker outlived the server"

@@ -21,7 +21,7 @@ DAY = timedelta(days=1)
 
 
 def settings_for(database_url: str, **overrides: object) -> Settings:
-    return Settings(database_url=database_url, worker_batch_size=20, **overrides)
+    return Settings(database_url=database_url, **({"worker_batch_size": 20} | overrides))  # type: ignore[arg-type]
 
 
 def test_baseline_then_damage_raises_di_and_stored_equals_scratch(factory, database_url: str) -> None:
@@ -244,3 +244,16 @@ def test_a_baseline_keeps_its_passages_when_a_late_one_with_a_lower_id_commits(
     assert report.ok
     for start in before:
         assert after[start] == pytest.approx(before[start], rel=1e-9)
+
+
+def test_the_claim_doubles_while_the_queue_is_deep_and_shrinks_once_it_is_not(
+    factory, database_url: str
+) -> None:
+    with unit_of_work(factory) as session:
+        bridge = make_bridge(session)
+        fleet(session, bridge, 100, T0, timedelta(minutes=5), prefix="deep", seed=7)
+    worker = Worker(factory, settings_for(database_url, worker_batch_size=10, worker_max_batch_size=40))
+    claimed = [worker.run_once().claimed for _ in range(6)]
+    # 10 full -> 20 full -> 40 full -> 40 asked, 30 left -> back to 10: nothing left.
+    assert claimed == [10, 20, 40, 30, 0, 0]
+    assert worker.claim_size == 10
