@@ -8,16 +8,22 @@ fresh SQLite file or PostgreSQL database. First the queue is filled with passage
 2. loaded: ``--clients`` asyncio clients (one connection each, 10 s timeout per request) loop
    for ``--seconds`` over GET bridge (40 %), GET passage list (20 %), GET one passage (10 %),
    POST passage (20 %) and POST batch of 5 (10 %); a client answered 503 waits Retry-After
-   (capped at 1 s), as a vendor would.
+   (capped at 1 s), as a vendor would;
+3. idle again for ``--idle-seconds``: the baseline is the mean of the two idle rates, since the
+   machine's other jobs move the idle rate by a factor of two from one minute to the next.
 
 Printed: answered / unanswered (no complete answer within 10 s, connection error: the target is zero), status counts,
 503s without Retry-After, other 5xx, p50/p99/max latency, the worker's passages/s idle vs loaded
-(target: loaded within 50 % of idle) and the queue depth at each phase's end (a queue that ran
-dry makes the rate supply-bound; it is said). The clients share the machine's two cores with the
-server; the load average is printed.
+(target: loaded within 50 % of idle). The worker's rate is counted every second from the
+database and only while the queue is deep (over `DEEP_QUEUE` passages): once the queue runs dry
+the rate is the supply's, not the worker's (with a 12,000-passage prefill and a worker at
+~900 passages/s idle, the queue ran dry during the load and the ratio read 0.12). The CPU each
+party used in each phase (the API process, its worker child, every PostgreSQL process on the
+machine, this client) is printed in cores, so a starved worker is seen as such. The clients
+share the machine's two cores with the server; the load average is printed.
 
 Run: ``.venv/bin/python bench/bench_concurrency.py [--seconds 60] [--clients 200]
-[--database sqlite|postgresql] [--idle-seconds 10] [--prefill 3000]``
+[--database sqlite|postgresql] [--idle-seconds 10] [--prefill 40000]``
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ import random
 import statistics
 import sys
 import tempfile
+import threading
 import time
 from collections import Counter
 from pathlib import Path
@@ -40,7 +47,8 @@ import contextlib
 import httpx
 import orjson
 from shm_server import ShmServer
-from sqlalchemy import create_engine, func, select
+from sqlalchemy import Engine, create_engine, func, select
+from sqlalchemy.pool import NullPool
 
 from app.db.migrate import upgrade_to_head
 from app.db.models import Passage
@@ -50,6 +58,9 @@ N_SAMPLES = 500
 PLACEHOLDER = b"PASSAGE-ID-PLACEHOLDER"
 TIMEOUT_S = 10.0
 TARGET_WORKER_SHARE = 0.5
+#: The worker's rate counts only while more than this many passages wait (a full claim and more).
+DEEP_QUEUE = 500
+CLOCK_TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 KINDS = (
     (0.4, "GET bridge"),
     (0.6, "GET list"),
@@ -140,30 +151,138 @@ def status_counts(url: str) -> tuple[int, int]:
     """(processed or rejected, queued or processing) passages, by a fresh connection."""
     engine = create_engine(url)
     try:
-        with engine.connect() as connection:
-            rows = dict(
-                connection.execute(select(Passage.status, func.count()).group_by(Passage.status)).all()
-            )
+        return _status_counts(engine)
     finally:
         engine.dispose()
+
+
+def _status_counts(engine: Engine) -> tuple[int, int]:
+    with engine.connect() as connection:
+        rows = dict(connection.execute(select(Passage.status, func.count()).group_by(Passage.status)).all())
     done = rows.get("processed", 0) + rows.get("rejected", 0)
     return int(done), int(rows.get("queued", 0) + rows.get("processing", 0))
 
 
-async def prefill(base_url: str, bodies: list[bytes], n: int) -> None:
-    async with httpx.AsyncClient(base_url=base_url, timeout=120) as client:
-        sent = 0
-        while sent < n:
+class QueueSampler:
+    """(monotonic time, done, queued) every `interval_s` in a thread, on one connection."""
+
+    def __init__(self, url: str, interval_s: float = 1.0) -> None:
+        self.engine = (
+            create_engine(url, poolclass=NullPool) if url.startswith("sqlite") else create_engine(url)
+        )
+        self.interval_s = interval_s
+        self.samples: list[tuple[float, int, int]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while True:
+            done, queued = _status_counts(self.engine)
+            self.samples.append((time.monotonic(), done, queued))
+            if self._stop.wait(self.interval_s):
+                break
+        done, queued = _status_counts(self.engine)
+        self.samples.append((time.monotonic(), done, queued))
+
+    def __enter__(self) -> QueueSampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.engine.dispose()
+
+    def deep_rate(self) -> tuple[float, float, int]:
+        """(passages/s, seconds, queue at the end) over the samples while the queue stayed deep."""
+        first = self.samples[0]
+        last = first
+        for sample in self.samples[1:]:
+            if last[2] <= DEEP_QUEUE:
+                break
+            last = sample
+        seconds = last[0] - first[0]
+        return ((last[1] - first[1]) / seconds if seconds > 0 else float("nan")), seconds, last[2]
+
+
+def cpu_s(pid: int) -> float:
+    """utime + stime of a process (its threads included), s; 0 once it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS_PER_S
+
+
+def children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def postgres_cpu_s() -> dict[int, float]:
+    """CPU of every PostgreSQL process on the machine (the server's backends among them), by pid."""
+    found: dict[int, float] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if (entry / "comm").read_text().startswith("postgres"):
+                    found[int(entry.name)] = cpu_s(int(entry.name))
+            except OSError:
+                continue
+    return found
+
+
+class CpuMeter:
+    """CPU used by the API process, its worker child, PostgreSQL and this client between marks.
+
+    PostgreSQL's is summed per process over those alive at the second mark (a backend that ended
+    between the marks is missed, one that started is counted whole)."""
+
+    def __init__(self, server_pid: int) -> None:
+        self.server_pid = server_pid
+        self.worker_pids = children(server_pid)
+
+    def read(self) -> tuple[float, dict[str, float], dict[int, float]]:
+        return (
+            time.monotonic(),
+            {
+                "api": cpu_s(self.server_pid),
+                "worker": sum(cpu_s(p) for p in self.worker_pids),
+                "client": time.process_time(),
+            },
+            postgres_cpu_s(),
+        )
+
+    @staticmethod
+    def cores(
+        before: tuple[float, dict[str, float], dict[int, float]],
+        after: tuple[float, dict[str, float], dict[int, float]],
+    ) -> str:
+        seconds = after[0] - before[0]
+        used = {k: after[1][k] - before[1][k] for k in before[1]}
+        used["postgres (all)"] = sum(cpu - before[2].get(pid, 0.0) for pid, cpu in after[2].items())
+        return ", ".join(f"{k} {v / seconds:.2f}" for k, v in used.items())
+
+
+async def prefill(base_url: str, bodies: list[bytes], n: int, senders: int = 3) -> None:
+    starts = iter(range(0, n, 100))
+
+    async def sender(client: httpx.AsyncClient) -> None:
+        for start in starts:
             items = [
-                bodies[(sent + k) % len(bodies)].replace(PLACEHOLDER, f"pre-{sent + k}".encode())
-                for k in range(min(100, n - sent))
+                bodies[(start + k) % len(bodies)].replace(PLACEHOLDER, f"pre-{start + k}".encode())
+                for k in range(min(100, n - start))
             ]
             payload = b'{"passages":[' + b",".join(items) + b"]}"
             response = await client.post(
                 "/v1/bridges/1/passages/batch", content=payload, headers={"content-type": "application/json"}
             )
             response.raise_for_status()
-            sent += len(items)
+
+    async with httpx.AsyncClient(base_url=base_url, timeout=120) as client:
+        await asyncio.gather(*(sender(client) for _ in range(senders)))
 
 
 async def load(base_url: str, bodies: list[bytes], n_clients: int, seconds: float) -> Counts:
@@ -234,24 +353,26 @@ def wait_for_worker(url: str, timeout_s: float = 60.0) -> None:
         time.sleep(0.2)
 
 
-def worker_rate(url: str, seconds: float) -> tuple[float, int]:
-    """The worker's passages/s over `seconds` (polled from the database) and the queue after."""
-    done_before, _ = status_counts(url)
-    started = time.monotonic()
-    time.sleep(seconds)
-    done_after, queued = status_counts(url)
-    return (done_after - done_before) / (time.monotonic() - started), queued
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--clients", type=int, default=200)
     parser.add_argument("--idle-seconds", type=float, default=10.0)
     parser.add_argument(
-        "--prefill", type=int, default=12_000, help="passages queued before the worker starts"
+        "--prefill",
+        type=int,
+        default=40_000,
+        help="passages queued before the worker starts (enough that the queue stays deep)",
     )
     parser.add_argument("--database", choices=["sqlite", "postgresql"], default="sqlite")
+    parser.add_argument(
+        "--server-env",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="an environment variable for the measured server, e.g. SHM_EMBEDDED_API_NICE=0 for "
+        "the API at the worker's priority (as before it yielded)",
+    )
     args = parser.parse_args()
     load1, load5, load15 = os.getloadavg()
     print(f"load before: {load1:.2f} {load5:.2f} {load15:.2f} (1/5/15 min), {os.cpu_count()} cores")
@@ -278,17 +399,27 @@ def main() -> None:
             finally:
                 filler.stop()
 
-            server = ShmServer(url, worker=True)
+            server_env = dict(item.split("=", 1) for item in args.server_env)
+            server = ShmServer(url, worker=True, env=server_env)
             try:
                 wait_for_worker(url)
-                idle_rate, idle_queue = worker_rate(url, args.idle_seconds)
-                done_before, _ = status_counts(url)
+                meter = CpuMeter(server.process.pid)
+                idle_cpu = [meter.read()]
+                with QueueSampler(url) as idle:
+                    time.sleep(args.idle_seconds)
+                idle_cpu.append(meter.read())
+                idle_before = idle.deep_rate()
                 started = time.monotonic()
-                counts = asyncio.run(load(server.base_url, bodies, args.clients, args.seconds))
+                loaded_cpu = [meter.read()]
+                with QueueSampler(url) as loaded:
+                    counts = asyncio.run(load(server.base_url, bodies, args.clients, args.seconds))
+                loaded_cpu.append(meter.read())
                 loaded_s = time.monotonic() - started
-                done_after, loaded_queue = status_counts(url)
-                loaded_rate = (done_after - done_before) / loaded_s
+                loaded_rate, loaded_span_s, loaded_queue = loaded.deep_rate()
                 ready = httpx.get(server.base_url + "/readyz", timeout=10)
+                with QueueSampler(url) as idle_again:
+                    time.sleep(args.idle_seconds)
+                idle_after = idle_again.deep_rate()
             finally:
                 server.stop()
         finally:
@@ -306,6 +437,7 @@ def main() -> None:
     load1, load5, load15 = os.getloadavg()
     print(
         f"database: {args.database}; {args.clients} clients for {loaded_s:.1f} s; load after: {load1:.2f} {load5:.2f} {load15:.2f}"
+        + (f"; server env {' '.join(args.server_env)}" if args.server_env else "")
     )
     print(
         f"requests: {answered + unanswered}; answered {answered}; unanswered after {TIMEOUT_S:.0f} s: {unanswered} (target 0)"
@@ -319,13 +451,20 @@ def main() -> None:
             f"  {kind:13s} answered {len(counts.by_kind.get(kind, [])):5d}, unanswered "
             f"{counts.unanswered_by_kind[kind]:4d}, p50 {statistics.median(times):.3f} s, max {times[-1]:.3f} s"
         )
+    measured = [rate for rate, span_s, _ in (idle_before, idle_after) if span_s > 0]
+    idle_rate = sum(measured) / len(measured) if measured else float("nan")
     share = loaded_rate / idle_rate if idle_rate else float("nan")
     print(
-        f"embedded worker passages/s: idle {idle_rate:.1f} (queue after: {idle_queue}), loaded {loaded_rate:.1f} "
-        f"(queue after: {loaded_queue}); loaded/idle {share:.2f} (target >= {TARGET_WORKER_SHARE:.2f})"
+        f"embedded worker passages/s while over {DEEP_QUEUE} queued: idle {idle_before[0]:.1f} before "
+        f"(over {idle_before[1]:.0f} s) and {idle_after[0]:.1f} after (over {idle_after[1]:.0f} s, "
+        f"queue then {idle_after[2]}), loaded {loaded_rate:.1f} "
+        f"(over {loaded_span_s:.0f} s, queue then {loaded_queue}); "
+        f"loaded/idle {share:.2f} (target >= {TARGET_WORKER_SHARE:.2f})"
     )
-    if idle_queue == 0 or loaded_queue == 0:
-        print("note: the queue ran dry in a phase; that phase's worker rate is bounded by supply")
+    if loaded_span_s < 0.5 * loaded_s or min(idle_before[1], idle_after[1]) < 0.5 * args.idle_seconds:
+        print("note: the queue ran dry early in a phase; raise --prefill for a longer measurement")
+    print(f"CPU, cores: idle: {CpuMeter.cores(*idle_cpu)}")
+    print(f"CPU, cores: loaded: {CpuMeter.cores(*loaded_cpu)}")
     print(f"readyz after the load: {ready.status_code} {ready.text[:200]}")
 
 
