@@ -509,3 +509,16 @@ class WebhookAttempt(Base):
 # no_data asks for a bridge's newest processed passage at every tick: an index makes it
 # a single index probe instead of a scan of the bridge's passages.
 Index("ix_passages_bridge_processed", Passage.bridge_id, Passage.processed_at)
+
+# GET /v1/bridges/{id} reads the bridge's latest passages that have an f1 (measured f1): without
+# this partial index the backward scan of ix_passages_bridge_measured reads every passage of a
+# bridge whose records carry no free-vibration tail (none has an f1), and sorts ties on id, on
+# every request; under 200 clients that took PostgreSQL cores from the worker.
+Index(
+    "ix_passages_bridge_f1_recent",
+    Passage.bridge_id,
+    Passage.measured_at,
+    Passage.id,
+    postgresql_where=Passage.f1_hz.is_not(None),
+    sqlite_where=Passage.f1_hz.is_not(None),
+)
