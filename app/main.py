@@ -93,7 +93,7 @@ def lower_own_priority(increment: int) -> int:
 def create_app(settings: Settings | None = None, *, run_worker: bool = False) -> FastAPI:
     """The API; with ``run_worker`` a worker process runs beside it (the embedded setup)."""
     settings = settings or get_settings()
-    limit = concurrency_limit(settings)
+    limit = concurrency_limit(settings, embedded_worker=run_worker)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

@@ -543,3 +543,10 @@ def test_the_default_limit_is_smaller_on_sqlite_whose_write_lock_the_worker_shar
     assert concurrency_limit(Settings(database_url="sqlite:///x.sqlite3")) == 4
     assert concurrency_limit(Settings(database_url="postgresql+psycopg://h/db")) == 16
     assert concurrency_limit(Settings(database_url="sqlite:///x.sqlite3", max_concurrent_requests=9)) == 9
+    # Beside the embedded worker, PostgreSQL's default follows the cores (backends take them).
+    from app.config import usable_cores
+
+    pg = Settings(database_url="postgresql+psycopg://h/db")
+    assert concurrency_limit(pg, embedded_worker=True) == min(16, 2 * usable_cores() + 2)
+    assert concurrency_limit(Settings(database_url="sqlite:///x.sqlite3"), embedded_worker=True) == 4
+    assert concurrency_limit(pg.model_copy(update={"max_concurrent_requests": 9}), embedded_worker=True) == 9
