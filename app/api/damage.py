@@ -5,13 +5,14 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated
 
+import orjson
 from fastapi import APIRouter, Query, Request, Response
 
 from app.api.csv_export import Format, csv_response, wants_csv
 from app.api.deps import BridgeId, ReadSessionDep
 from app.api.schemas.baselines import VehicleClass
 from app.api.schemas.common import UtcDatetime, check_period
-from app.api.schemas.damage import DafPattern, DamageIndexPage, window_f1_fields
+from app.api.schemas.damage import DafPattern, DamageIndexPage
 from app.services import views
 from app.services.bridges import require_bridge
 
@@ -44,21 +45,29 @@ def damage_index(
     page = views.damage_index_page(session, require_bridge(session, bridge_id), start, end, cursor, limit)
     if wants_csv(request, format):
         return _windows_csv(bridge_id, page)
-    body = DamageIndexPage.model_validate(
-        {
-            "bridge_id": page.bridge_id,
-            "baseline": page.baseline,
-            "min_passages_per_bin": page.min_passages_per_bin,
-            "min_dynamic_increment": page.min_dynamic_increment,
-            "damage_score_threshold": page.damage_score_threshold,
-            "windows": page.windows,
-            "next": _iso_z(page.next_start) if page.next_start else None,
-        },
-        from_attributes=True,
-    )
-    # Serialised once, here: handing the model to FastAPI would validate and encode the 365
-    # windows of a year a second time (a third of the request's CPU, bench_damage_index).
-    return Response(body.model_dump_json(), media_type="application/json")
+    return Response(_windows_json(page), media_type="application/json")
+
+
+def _windows_json(page: views.WindowPage) -> bytes:
+    """The page as `DamageIndexPage` JSON, encoded straight from the service's dataclasses.
+
+    Validating a year of windows into pydantic models only to encode them again was most
+    of the request's CPU (bench_damage_index); the views already hold the schema's field
+    names and types, and a test checks this document against the schema's own encoding.
+    """
+    baseline = page.baseline
+    document = {
+        "bridge_id": page.bridge_id,
+        "baseline": None
+        if baseline is None
+        else {"id": baseline.id, "name": baseline.name, "vehicle_class": baseline.vehicle_class},
+        "min_passages_per_bin": page.min_passages_per_bin,
+        "min_dynamic_increment": page.min_dynamic_increment,
+        "damage_score_threshold": page.damage_score_threshold,
+        "windows": page.windows,
+        "next": _iso_z(page.next_start) if page.next_start else None,
+    }
+    return orjson.dumps(document, option=orjson.OPT_UTC_Z)
 
 
 def _windows_csv(bridge_id: int, page: views.WindowPage) -> Response:
@@ -66,7 +75,6 @@ def _windows_csv(bridge_id: int, page: views.WindowPage) -> Response:
     columns = ["window_start", "window_end", "di_percent", *(f"di_{g}_percent" for g in groups)]
     columns += ["n_passages", "n_bins", "n_cells", "coverage", "baseline_id"]
     columns += ["f1_hz", "f1_standard_error_hz", "f1_count", "mean_temperature_c"]
-    f1_of = [window_f1_fields(w) for w in page.windows]
     columns += ["di_noise_floor_percent", "damage_score", "damage_score_p_value", "damage_score_threshold"]
     rows = [
         [
@@ -79,13 +87,16 @@ def _windows_csv(bridge_id: int, page: views.WindowPage) -> Response:
             w.n_cells,
             w.coverage,
             w.baseline_id,
-            *(f1[k] for k in ("f1_hz", "f1_standard_error_hz", "f1_count", "mean_temperature_c")),
+            w.f1_hz,
+            w.f1_standard_error_hz,
+            w.f1_count,
+            w.mean_temperature_c,
             w.di_noise_floor_percent,
             w.damage_score,
             w.damage_score_p_value,
             page.damage_score_threshold,
         ]
-        for w, f1 in zip(page.windows, f1_of, strict=True)
+        for w in page.windows
     ]
     headers = {"X-Next-Cursor": _iso_z(page.next_start)} if page.next_start else None
     return csv_response(columns, rows, f"bridge-{bridge_id}-damage-index.csv", headers)

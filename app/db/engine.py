@@ -7,6 +7,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import orjson
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
@@ -68,13 +69,16 @@ def build_engine(
         _prepare_sqlite_file(url)
         if make_url(url).database in (None, "", ":memory:"):
             pool = {}  # an in-memory database is one connection (SingletonThreadPool)
-        engine = create_engine(url, connect_args={"check_same_thread": False}, **pool)
+        engine = create_engine(
+            url, connect_args={"check_same_thread": False}, json_deserializer=orjson.loads, **pool
+        )
         _configure_sqlite(engine, sqlite_busy_timeout_ms)
         return engine
     # No pre-ping: it costs a round trip on every checkout (a tenth of an ingestion's
     # CPU). A connection the server dropped fails once, SQLAlchemy then invalidates the
     # pool, and the client gets a 503 to retry; recycling keeps idle ones from going stale.
-    return create_engine(url, pool_recycle=1800, **pool)
+    # orjson parses the JSON columns (two per window row; a page is a year of rows) faster than json.
+    return create_engine(url, pool_recycle=1800, json_deserializer=orjson.loads, **pool)
 
 
 def session_factory(engine: Engine) -> sessionmaker[Session]:

@@ -16,9 +16,10 @@ from app.alerts.indicators import false_alarm_probability_of, score_threshold_of
 from app.analysis.binning import bin_bounds_m_s
 from app.analysis.damage_index import mean_and_std_from_sums
 from app.analysis.damage_score import MIN_PSEUDO_WINDOWS
-from app.db.models import Baseline, Bridge, DamageWindow
+from app.analysis.f1_window import F1Sums, f1_from_sums, mean_from_sums
+from app.db.models import Baseline, Bridge
 from app.db.repositories.baselines import baseline_bins, baselines_after, count_bins, get_baseline
-from app.db.repositories.windows import most_frequent_class, pattern_sums, windows_between
+from app.db.repositories.windows import StoredWindow, most_frequent_class, pattern_sums, windows_between
 from app.errors import NotFound
 
 
@@ -84,6 +85,63 @@ class BaselineDetailView(BaselineSummary):
     bins: list[BaselineBinView]
 
 
+@dataclass(frozen=True, slots=True)
+class WindowView:
+    """One stored DI window as the API shows it: stored values plus those derived from sums."""
+
+    window_start: datetime
+    window_end: datetime
+    di_percent: float | None
+    di_by_group_percent: dict[str, float | None]
+    n_passages: int
+    n_bins: int
+    n_cells: int
+    coverage: float | None
+    baseline_id: int | None
+    f1_hz: float | None
+    f1_standard_error_hz: float | None
+    f1_count: int
+    mean_temperature_c: float | None
+    di_noise_floor_percent: float | None
+    damage_score: float | None
+    damage_score_p_value: float | None
+    damage_score_threshold: float | None
+    damage_score_by_group: dict[str, float | None]
+
+
+def window_view(row: StoredWindow, damage_score_threshold: float | None) -> WindowView:
+    """A stored window with its f1, standard error and mean temperature derived from its sums."""
+    sums = F1Sums(
+        int(row.f1_count or 0),
+        float(row.f1_sum_weight_per_hz2 or 0.0),
+        float(row.f1_sum_weighted_per_hz or 0.0),
+        float(row.f1_sum_weighted_sq or 0.0),
+    )
+    f1_hz, f1_standard_error_hz = f1_from_sums(sums)
+    return WindowView(
+        window_start=row.window_start,
+        window_end=row.window_end,
+        di_percent=row.di_percent,
+        di_by_group_percent=row.di_by_group_percent or {},
+        n_passages=row.n_passages,
+        n_bins=row.n_bins,
+        n_cells=row.n_cells,
+        coverage=row.coverage,
+        baseline_id=row.baseline_id,
+        f1_hz=f1_hz,
+        f1_standard_error_hz=f1_standard_error_hz,
+        f1_count=sums.count,
+        mean_temperature_c=mean_from_sums(
+            int(row.temperature_count or 0), float(row.temperature_sum_c or 0.0)
+        ),
+        di_noise_floor_percent=row.di_noise_floor_percent,
+        damage_score=row.damage_score,
+        damage_score_p_value=row.damage_score_p_value,
+        damage_score_threshold=damage_score_threshold,
+        damage_score_by_group=row.damage_score_by_group or {},
+    )
+
+
 @dataclass(frozen=True)
 class WindowPage:
     """Stored windows of one bridge, oldest first; ``next_start`` resumes the listing."""
@@ -92,7 +150,7 @@ class WindowPage:
     baseline: Baseline | None
     min_passages_per_bin: int
     min_dynamic_increment: float
-    windows: list[DamageWindow]
+    windows: list[WindowView]
     next_start: datetime | None
     damage_score_threshold: float | None = None
 
@@ -197,13 +255,14 @@ def damage_index_page(
         first = cursor if start is None else max(cursor, start)
         rows = windows_between(session, bridge.id, first, end, limit + 1, from_start=True)
     baseline = active_baseline(session, bridge)
+    threshold = score_threshold_of(baseline, bridge.window_s)
     return WindowPage(
         bridge_id=bridge.id,
         baseline=baseline,
-        damage_score_threshold=score_threshold_of(baseline, bridge.window_s),
+        damage_score_threshold=threshold,
         min_passages_per_bin=bridge.min_passages_per_bin,
         min_dynamic_increment=bridge.min_dynamic_increment,
-        windows=rows[:limit],
+        windows=[window_view(row, threshold) for row in rows[:limit]],
         next_start=rows[limit].window_start if len(rows) > limit else None,
     )
 

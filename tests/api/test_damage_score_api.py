@@ -10,6 +10,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.analysis.damage_score import false_alarm_probability, score_threshold
+from app.api.schemas.damage import DamageIndexPage
 from tests.api.test_damage_api import loaded  # noqa: F401  (fixture)
 from tests.factories import T0
 from tests.synthetic import iso_z
@@ -58,3 +59,19 @@ def test_baseline_shows_its_calibration_and_windows_their_score(client: TestClie
     assert float(rows[4]["damage_score"]) == pytest.approx(damaged["damage_score"])
     assert float(rows[4]["di_noise_floor_percent"]) == pytest.approx(damaged["di_noise_floor_percent"])
     assert float(rows[4]["damage_score_threshold"]) == pytest.approx(threshold)
+
+
+def test_damage_index_json_is_exactly_the_schemas_encoding(client: TestClient, loaded: dict) -> None:  # noqa: F811
+    # The route encodes the service's views directly instead of through the response model:
+    # the document must be what the schema itself would give, field for field, format for format.
+    bridge_id = loaded["id"]
+    client.post(
+        f"/v1/bridges/{bridge_id}/baselines",
+        json={"name": "h", "start": iso_z(T0), "end": iso_z(T0 + 3 * DAY), "activate": True},
+    ).raise_for_status()
+    for params in ({}, {"limit": 2}):
+        document = client.get(f"/v1/bridges/{bridge_id}/damage-index", params=params).json()
+        assert document["windows"] and document["windows"][-1]["damage_score_by_group"]
+        reencoded = DamageIndexPage.model_validate(document).model_dump(mode="json")
+        assert reencoded == document
+        assert document["windows"][0]["window_start"].endswith("Z")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from dataclasses import asdict
 from datetime import datetime, timedelta
 
 import numpy as np
@@ -17,11 +18,12 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.analysis.f1 import REASON_TAIL_TOO_SHORT, aggregate_f1
-from app.api.schemas.damage import WindowRead
 from app.config import Settings
 from app.db.engine import unit_of_work
 from app.db.models import Bridge, DamageWindow, Passage, PassageTrace
 from app.db.repositories import passages as passages_repo
+from app.db.repositories.windows import windows_between
+from app.services.views import WindowView, window_view
 from app.worker.loop import Worker
 from app.worker.reprocess import reprocess_bridge
 from simulator import scenario as scen
@@ -112,12 +114,7 @@ def test_worker_stores_the_modal_f1_of_a_simulated_crossing_with_a_tail(
                 assert passage.f1_standard_error_hz < 0.0015 * modal_f1_hz
             else:
                 assert passage.f1_standard_error_hz < 0.003 * modal_f1_hz
-        window = WindowRead.model_validate(
-            session.execute(
-                select(*DamageWindow.__table__.c).where(DamageWindow.bridge_id == bridge_id)
-            ).one(),
-            from_attributes=True,
-        )
+        (window,) = _windows(session, bridge_id).values()
     assert window.f1_count == 3
     assert window.f1_hz == pytest.approx(modal_f1_hz, rel=0.002)  # dominated by the quiet passage
     assert window.mean_temperature_c == pytest.approx(9.0)
@@ -136,16 +133,15 @@ def test_a_passage_without_a_tail_stores_no_f1_and_its_reason(factory, database_
         assert passage.f1_reason is not None and passage.f1_reason.startswith(REASON_TAIL_TOO_SHORT)
         window = session.scalars(select(DamageWindow).where(DamageWindow.bridge_id == bridge_id)).one()
         assert window.f1_count == 0 and window.f1_sum_weight_per_hz2 == 0.0
-        read = WindowRead.model_validate(
-            session.execute(select(*DamageWindow.__table__.c)).one(), from_attributes=True
-        )
+        (read,) = _windows(session, bridge_id).values()
     assert read.f1_hz is None and read.f1_standard_error_hz is None and read.f1_count == 0
     assert read.mean_temperature_c is None  # the factory's passages state no temperature
 
 
-def _windows(session: Session, bridge_id: int) -> dict[datetime, WindowRead]:
-    rows = session.execute(select(*DamageWindow.__table__.c).where(DamageWindow.bridge_id == bridge_id)).all()
-    return {r.window_start: WindowRead.model_validate(r, from_attributes=True) for r in rows}
+def _windows(session: Session, bridge_id: int) -> dict[datetime, WindowView]:
+    """The windows as the API shows them (f1 derived from the stored sums)."""
+    rows = windows_between(session, bridge_id, None, None, limit=10_000)
+    return {r.window_start: window_view(r, damage_score_threshold=None) for r in rows}
 
 
 def test_window_f1_equals_the_aggregate_from_scratch_and_survives_reprocessing(
@@ -200,12 +196,12 @@ def test_window_f1_equals_the_aggregate_from_scratch_and_survives_reprocessing(
             assert window.f1_hz is not None and window.f1_standard_error_hz is not None
             assert window.f1_hz == pytest.approx(4.24, rel=0.002)
             assert window.f1_standard_error_hz < 0.001 * window.f1_hz
-        before = {start: w.model_dump() for start, w in windows.items()}
+        before = {start: asdict(w) for start, w in windows.items()}
 
     report = reprocess_bridge(factory, settings, bridge_id, progress=False)
     assert report.ok and report.processed == 40
     with unit_of_work(factory) as session:
-        after = {start: w.model_dump() for start, w in _windows(session, bridge_id).items()}
+        after = {start: asdict(w) for start, w in _windows(session, bridge_id).items()}
     assert after.keys() == before.keys()
     for start in before:
         for key in ("f1_hz", "f1_standard_error_hz", "mean_temperature_c"):

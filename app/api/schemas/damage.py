@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
-
-from app.analysis.f1_window import F1Sums, f1_from_sums, mean_from_sums
+from pydantic import BaseModel, ConfigDict, Field
 
 
 class BaselineRef(BaseModel):
@@ -68,54 +65,6 @@ class WindowRead(BaseModel):
         default_factory=dict, description="Damage score of each sensor group's cells alone."
     )
 
-    @field_validator("di_by_group_percent", "damage_score_by_group", mode="before")
-    @classmethod
-    def _no_groups_yet(cls, value: object) -> object:
-        return {} if value is None else value
-
-    @model_validator(mode="before")
-    @classmethod
-    def _f1_from_stored_sums(cls, value: Any) -> Any:
-        """A stored window row carries f1 and temperature sums: derive the window's values."""
-        if isinstance(value, dict) or not hasattr(value, "f1_sum_weight_per_hz2"):
-            return value
-        # A view over the row, not a dict of it: copying every field with hasattr/getattr was
-        # most of the time of a year's page (bench_damage_index).
-        return _WindowWithF1(value, window_f1_fields(value))
-
-
-class _WindowWithF1:
-    """A stored window row, with its derived f1 fields in front of it."""
-
-    __slots__ = ("_derived", "_row")
-
-    def __init__(self, row: Any, derived: dict[str, Any]) -> None:
-        self._row = row
-        self._derived = derived
-
-    def __getattr__(self, name: str) -> Any:
-        derived = self._derived
-        return derived[name] if name in derived else getattr(self._row, name)
-
-
-def window_f1_fields(window: Any) -> dict[str, Any]:
-    """f1_hz, f1_standard_error_hz, f1_count and mean_temperature_c of a stored window row."""
-    sums = F1Sums(
-        int(window.f1_count or 0),
-        float(window.f1_sum_weight_per_hz2 or 0.0),
-        float(window.f1_sum_weighted_per_hz or 0.0),
-        float(window.f1_sum_weighted_sq or 0.0),
-    )
-    f1_hz, standard_error_hz = f1_from_sums(sums)
-    return {
-        "f1_hz": f1_hz,
-        "f1_standard_error_hz": standard_error_hz,
-        "f1_count": sums.count,
-        "mean_temperature_c": mean_from_sums(
-            int(window.temperature_count or 0), float(window.temperature_sum_c or 0.0)
-        ),
-    }
-
 
 class DamageIndexPage(BaseModel):
     bridge_id: int
@@ -127,12 +76,6 @@ class DamageIndexPage(BaseModel):
     )
     windows: list[WindowRead]
     next: str | None = Field(description="Cursor of the next page (a window start); null on the last.")
-
-    @model_validator(mode="after")
-    def _threshold_on_each_window(self) -> DamageIndexPage:
-        for window in self.windows:
-            window.damage_score_threshold = self.damage_score_threshold
-        return self
 
 
 class PatternCell(BaseModel):

@@ -12,7 +12,7 @@ import json
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
-from typing import Any, cast
+from typing import Any, Protocol, cast
 
 import numpy as np
 from sqlalchemy import Integer, Table, bindparam, delete, func, literal_column, null, select, text, update
@@ -539,6 +539,35 @@ def window_starts_of(session: Session, bridge_id: int) -> list[datetime]:
     )
 
 
+class StoredWindow(Protocol):
+    """The stored columns of a window that its API view reads (a result row of `windows_between`)."""
+
+    window_start: datetime
+    window_end: datetime
+    di_percent: float | None
+    di_by_group_percent: dict[str, float | None] | None
+    n_passages: int
+    n_bins: int
+    n_cells: int
+    coverage: float | None
+    baseline_id: int | None
+    di_noise_floor_percent: float | None
+    damage_score: float | None
+    damage_score_p_value: float | None
+    damage_score_by_group: dict[str, float | None] | None
+    f1_count: int | None
+    f1_sum_weight_per_hz2: float | None
+    f1_sum_weighted_per_hz: float | None
+    f1_sum_weighted_sq: float | None
+    temperature_count: int | None
+    temperature_sum_c: float | None
+
+
+_STORED_WINDOW_COLUMNS = tuple(
+    cast(Table, DamageWindow.__table__).c[name] for name in StoredWindow.__annotations__
+)
+
+
 def windows_between(
     session: Session,
     bridge_id: int,
@@ -547,21 +576,22 @@ def windows_between(
     limit: int,
     *,
     from_start: bool = False,
-) -> list[Any]:
+) -> Sequence[StoredWindow]:
     """Windows overlapping [start, end) by start; with ``from_start``, those starting at or after ``start``.
 
-    Read-only rows with `DamageWindow`'s columns as attributes, not ORM objects: a page
-    is up to a year of windows, and building and tracking an ORM object per row was
-    half the cost of GET damage-index.
+    Read-only rows of the columns a view needs, not ORM objects: a page is up to a year
+    of windows, and building and tracking an ORM object per row was half the cost of
+    GET damage-index.
     """
-    stmt = select(*cast(Table, DamageWindow.__table__).c).where(DamageWindow.bridge_id == bridge_id)
+    stmt = select(*_STORED_WINDOW_COLUMNS).where(DamageWindow.bridge_id == bridge_id)
     if start is not None:
         stmt = stmt.where(
             DamageWindow.window_start >= start if from_start else DamageWindow.window_end > start
         )
     if end is not None:
         stmt = stmt.where(DamageWindow.window_start < end)
-    return list(session.execute(stmt.order_by(DamageWindow.window_start).limit(limit)))
+    rows = session.execute(stmt.order_by(DamageWindow.window_start).limit(limit)).all()
+    return cast(Sequence[StoredWindow], rows)
 
 
 def delete_derived_windows(session: Session, bridge_id: int) -> None:
@@ -573,6 +603,7 @@ __all__ = [
     "AccumulatorArrays",
     "BridgeState",
     "CellArrays",
+    "StoredWindow",
     "WindowDi",
     "WindowF1Sums",
     "accumulator_arrays",
