@@ -206,7 +206,7 @@ def main() -> None:
             [sys.executable, "-m", "app.cli", "serve", "--no-worker", "--port", str(port)], env=env
         )
         with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10) as client:
-            for _ in range(100):
+            for _ in range(300):  # up to 30 s: a loaded machine starts the server slowly
                 try:
                     if client.get("/healthz").status_code == 200:
                         break

@@ -49,9 +49,12 @@ __all__ = [
     "UNCALIBRATED",
     "DamageScore",
     "ScoreCalibration",
+    "WindowsDamageScore",
     "calibrate_score",
     "damage_score",
+    "damage_scores",
     "di_noise_floor_percent",
+    "di_noise_floor_percents",
     "false_alarm_probability",
     "pooled_residual_sd",
     "score_threshold",
@@ -277,6 +280,126 @@ def damage_score(
     }
     overall = _score_from_q(float(q_by_sensor.sum()), int(k_by_sensor.sum()), calibration)
     return overall, by_group
+
+
+@dataclass(frozen=True)
+class WindowsDamageScore:
+    """`damage_score` of many windows at once; NaN scores and p-values where a window has no cell.
+
+    Attributes
+    ----------
+    score, p_value, q : ndarray, shape (n_windows,)
+    n_cells : ndarray of int, shape (n_windows,)
+    groups : tuple of str
+        Sensor groups in order of first appearance.
+    score_by_group, n_cells_by_group : ndarray, shape (n_windows, n_groups)
+    """
+
+    score: NDArray[np.float64]
+    p_value: NDArray[np.float64]
+    q: NDArray[np.float64]
+    n_cells: NDArray[np.int64]
+    groups: tuple[str, ...]
+    score_by_group: NDArray[np.float64]
+    n_cells_by_group: NDArray[np.int64]
+
+
+def _scores_from_q(
+    q: NDArray[np.float64], k: NDArray[np.int64], calibration: ScoreCalibration
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """`_score_from_q` on arrays: (score, p-value), NaN where ``k == 0``.
+
+    Scores are bounded to +-MAX_SCORE on both sides: p = 1 (Q = 0, a window identical to its
+    baseline) is a score of minus infinity, which JSON cannot carry.
+    """
+    scale = calibration.dispersion / calibration.mean_z2
+    dof = calibration.mean_z2**2 * np.maximum(k, 1) / calibration.dispersion
+    p = special.gammaincc(dof / 2.0, q / scale / 2.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        score = np.clip(-special.ndtri(p), -MAX_SCORE, MAX_SCORE)
+    empty = k == 0
+    return np.where(empty, np.nan, score), np.where(empty, np.nan, p)
+
+
+def damage_scores(
+    window_count: ArrayLike,
+    window_mean: ArrayLike,
+    baseline_count: ArrayLike,
+    baseline_mean: ArrayLike,
+    residual_sd: ArrayLike,
+    sensor_groups: Sequence[str],
+    calibration: ScoreCalibration = UNCALIBRATED,
+    *,
+    min_window_passages: int = 1,
+    min_baseline_passages: int = 3,
+) -> WindowsDamageScore:
+    """`damage_score` of every window in one pass (a year of windows without a Python loop).
+
+    ``window_count`` and ``window_mean`` have shape (n_windows, n_sensors, n_bins); the other
+    arguments are those of `damage_score`, shared by every window.
+
+    Examples
+    --------
+    The two-cell example of `damage_score`, and an empty window beside it:
+
+    >>> s = damage_scores([[[4, 4]], [[0, 0]]], [[[1.1, 1.1]], [[np.nan, np.nan]]], [[4, 4]],
+    ...                   [[1.0, 1.0]], [0.1 / (0.5 ** 0.5) / 1.0], ["A"])
+    >>> s.q.round(6).tolist(), s.n_cells.tolist(), s.p_value.round(4).tolist()
+    ([2.0, 0.0], [2, 0], [0.3679, nan])
+    """
+    w_count = np.asarray(window_count, dtype=np.float64)
+    if w_count.ndim != 3 or len(sensor_groups) != w_count.shape[1]:
+        raise ValueError("window arrays are (n_windows, n_sensors, n_bins), one group per sensor")
+    z, used = _cell_z(
+        w_count,
+        np.asarray(window_mean, dtype=np.float64),
+        np.asarray(baseline_count, dtype=np.float64),
+        np.asarray(baseline_mean, dtype=np.float64),
+        np.asarray(residual_sd, dtype=np.float64).reshape(-1),
+        min_window_passages,
+        min_baseline_passages,
+    )
+    q_by_sensor = (z**2).sum(axis=2)
+    k_by_sensor = used.sum(axis=2)
+    groups = tuple(dict.fromkeys(sensor_groups))
+    member = np.array([[g == h for h in sensor_groups] for g in groups], dtype=np.float64).reshape(
+        len(groups), -1
+    )
+    q_by_group = q_by_sensor @ member.T
+    k_by_group = (k_by_sensor @ member.T).round().astype(np.int64)
+    q, k = q_by_sensor.sum(axis=1), k_by_sensor.sum(axis=1).astype(np.int64)
+    score, p_value = _scores_from_q(q, k, calibration)
+    score_by_group, _ = _scores_from_q(q_by_group, k_by_group, calibration)
+    return WindowsDamageScore(score, p_value, q, k, groups, score_by_group, k_by_group)
+
+
+def di_noise_floor_percents(
+    window_count: ArrayLike,
+    baseline_count: ArrayLike,
+    baseline_mean: ArrayLike,
+    residual_sd: ArrayLike,
+    used: ArrayLike,
+) -> NDArray[np.float64]:
+    """`di_noise_floor_percent` of every window: arrays of shape (n_windows, n_sensors, n_bins)
+    for the window's counts and its used cells; NaN for a window without a used cell.
+
+    Examples
+    --------
+    >>> di_noise_floor_percents([[[4]], [[4]]], [[4]], [[1.1]], [0.05], [[[True]], [[False]]]).round(1)
+    array([28.2,  nan])
+    """
+    mask = np.asarray(used, dtype=bool)
+    n_w = np.asarray(window_count, dtype=np.float64)
+    n_b = np.asarray(baseline_count, dtype=np.float64)
+    increment = np.abs(np.asarray(baseline_mean, dtype=np.float64) - 1.0)
+    sd = np.asarray(residual_sd, dtype=np.float64).reshape(-1, 1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        expected = np.sqrt(2.0 / np.pi) * sd * np.sqrt(1.0 / n_w + 1.0 / n_b) / increment
+        expected = np.where(mask, expected, 0.0)
+        cells = mask.sum(axis=2)
+        per_sensor = expected.sum(axis=2) / cells  # NaN for a sensor without a used cell
+        sensors = (cells > 0).sum(axis=1)
+        return np.where(sensors > 0, np.nansum(per_sensor, axis=1) / sensors * 100.0, np.nan)
 
 
 def di_noise_floor_percent(

@@ -25,8 +25,8 @@ from app.analysis.damage_score import (
     MAX_SCORE,
     UNCALIBRATED,
     ScoreCalibration,
-    damage_score,
-    di_noise_floor_percent,
+    damage_scores,
+    di_noise_floor_percents,
     pooled_residual_sd,
 )
 from app.db.models import Bridge
@@ -257,21 +257,23 @@ def compute_scores(
         & (increment > 0)
     )
     di_used = baseline_ok & (w_count >= max(rules.min_passages_per_bin, 1)) & np.isfinite(w_mean)
-    result = WindowScores.empty(n_windows)
-    for k in range(n_windows):
-        overall, by_group = damage_score(
-            w_count[k], w_mean[k], b_count, b_mean, residual_sd, layout.groups, calibration
-        )
-        result.score[k] = _bounded_score(overall.score)
-        result.p_value[k] = overall.p_value
-        result.n_cells[k] = overall.n_cells
-        result.by_group[k] = (
-            {g: _bounded_score(v.score) for g, v in by_group.items()} if overall.n_cells else None
-        )
-        floor = di_noise_floor_percent(w_count[k], b_count, b_mean, residual_sd, di_used[k])
-        result.noise_floor_percent[k] = None if floor is None else _finite_or_none(floor)
-        result.n_di_cells[k] = int(di_used[k].sum())
-    return result
+    scores = damage_scores(w_count, w_mean, b_count, b_mean, residual_sd, layout.groups, calibration)
+    floors = di_noise_floor_percents(w_count, b_count, b_mean, residual_sd, di_used)
+    has_cells = (scores.n_cells > 0).tolist()
+    by_group = [
+        {g: _bounded_score(_finite_or_none(v)) for g, v in zip(scores.groups, row, strict=True)}
+        if used
+        else None
+        for row, used in zip(scores.score_by_group.tolist(), has_cells, strict=True)
+    ]
+    return WindowScores(
+        score=[_bounded_score(_finite_or_none(v)) for v in scores.score.tolist()],
+        p_value=[_finite_or_none(v) for v in scores.p_value.tolist()],
+        by_group=by_group,
+        n_cells=scores.n_cells.tolist(),
+        noise_floor_percent=[_finite_or_none(v) for v in floors.tolist()],
+        n_di_cells=di_used.sum(axis=(1, 2)).tolist(),
+    )
 
 
 def _as_stored(

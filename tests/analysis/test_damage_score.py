@@ -13,10 +13,14 @@ import pytest
 
 from app.analysis.damage_index import damage_index
 from app.analysis.damage_score import (
+    MAX_SCORE,
     UNCALIBRATED,
+    ScoreCalibration,
     calibrate_score,
     damage_score,
+    damage_scores,
     di_noise_floor_percent,
+    di_noise_floor_percents,
     false_alarm_probability,
     pooled_residual_sd,
     score_threshold,
@@ -148,3 +152,47 @@ def test_too_small_a_baseline_stays_uncalibrated() -> None:
     rng = np.random.default_rng(8)
     bins, daf = passages(rng, 100)
     assert calibrate_score(daf, bins, 80) == UNCALIBRATED
+
+
+def test_the_many_window_score_and_floor_equal_the_one_window_functions() -> None:
+    # A year's activation scores every window in one pass; each window must get exactly what
+    # the one-window functions (checked above against the chi-square and eq. (10)) give it.
+    rng = np.random.default_rng(7)
+    n_windows, n_sensors, n_bins = 12, 5, 9
+    groups = ["A", "A", "B", "B", "C"]
+    b_count = rng.integers(0, 8, size=(n_sensors, n_bins)).astype(float)
+    b_mean = np.where(b_count > 0, 1.1 + rng.normal(0, 0.03, (n_sensors, n_bins)), np.nan)
+    b_std = np.where(b_count > 1, 0.02, np.nan)
+    residual_sd = pooled_residual_sd(b_count, b_std)
+    w_count = rng.integers(0, 4, size=(n_windows, n_sensors, n_bins)).astype(float)
+    w_count[3] = 0.0  # a window without passages
+    w_count[5, 4] = 0.0  # group C empty in one window
+    w_mean = np.where(w_count > 0, 1.1 + rng.normal(0, 0.03, w_count.shape), np.nan)
+    w_mean[7] = np.where(w_count[7] > 0, b_mean, np.nan)  # identical to its baseline: Q = 0
+    used = (w_count >= 2) & (b_count >= 3)
+    calibration = ScoreCalibration(mean_z2=1.3, dispersion=2.1, n_pseudo_windows=500, passages_per_window=40)
+
+    many = damage_scores(w_count, w_mean, b_count, b_mean, residual_sd, groups, calibration)
+    floors = di_noise_floor_percents(w_count, b_count, b_mean, residual_sd, used)
+    assert many.groups == ("A", "B", "C")
+    for k in range(n_windows):
+        overall, by_group = damage_score(
+            w_count[k], w_mean[k], b_count, b_mean, residual_sd, groups, calibration
+        )
+        assert many.n_cells[k] == overall.n_cells
+        assert many.q[k] == pytest.approx(overall.q, rel=1e-12, abs=1e-12)
+        if overall.score is None:
+            assert np.isnan(many.score[k]) and np.isnan(many.p_value[k])
+        else:
+            assert many.p_value[k] == pytest.approx(overall.p_value, rel=1e-12)
+            assert many.score[k] == pytest.approx(max(-MAX_SCORE, overall.score), rel=1e-12)
+        for g, one in by_group.items():
+            column = many.groups.index(g)
+            assert many.n_cells_by_group[k, column] == one.n_cells
+            if one.score is None:
+                assert np.isnan(many.score_by_group[k, column])
+            else:
+                assert many.score_by_group[k, column] == pytest.approx(max(-MAX_SCORE, one.score), rel=1e-12)
+        floor = di_noise_floor_percent(w_count[k], b_count, b_mean, residual_sd, used[k])
+        assert np.isnan(floors[k]) if floor is None else floors[k] == pytest.approx(floor, rel=1e-12)
+    assert np.isnan(many.score[3]) and many.score[7] == -MAX_SCORE
