@@ -12,7 +12,7 @@ import json
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
-from typing import Any, Protocol, cast
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 from sqlalchemy import Integer, Table, bindparam, delete, func, literal_column, null, select, text, update
@@ -539,8 +539,12 @@ def window_starts_of(session: Session, bridge_id: int) -> list[datetime]:
     )
 
 
-class StoredWindow(Protocol):
-    """The stored columns of a window that its API view reads (a result row of `windows_between`)."""
+class StoredWindow(NamedTuple):
+    """The stored columns of a window that its API view reads.
+
+    A named tuple, not the result row: SQLAlchemy's row attribute access (by key lookup)
+    cost more than everything else done per window of a year's page.
+    """
 
     window_start: datetime
     window_end: datetime
@@ -563,9 +567,7 @@ class StoredWindow(Protocol):
     temperature_sum_c: float | None
 
 
-_STORED_WINDOW_COLUMNS = tuple(
-    cast(Table, DamageWindow.__table__).c[name] for name in StoredWindow.__annotations__
-)
+_STORED_WINDOW_COLUMNS = tuple(cast(Table, DamageWindow.__table__).c[name] for name in StoredWindow._fields)
 
 
 def windows_between(
@@ -576,12 +578,11 @@ def windows_between(
     limit: int,
     *,
     from_start: bool = False,
-) -> Sequence[StoredWindow]:
+) -> list[StoredWindow]:
     """Windows overlapping [start, end) by start; with ``from_start``, those starting at or after ``start``.
 
-    Read-only rows of the columns a view needs, not ORM objects: a page is up to a year
-    of windows, and building and tracking an ORM object per row was half the cost of
-    GET damage-index.
+    The columns a view needs, not ORM objects: a page is up to a year of windows, and
+    building and tracking an ORM object per row was half the cost of GET damage-index.
     """
     stmt = select(*_STORED_WINDOW_COLUMNS).where(DamageWindow.bridge_id == bridge_id)
     if start is not None:
@@ -590,8 +591,8 @@ def windows_between(
         )
     if end is not None:
         stmt = stmt.where(DamageWindow.window_start < end)
-    rows = session.execute(stmt.order_by(DamageWindow.window_start).limit(limit)).all()
-    return cast(Sequence[StoredWindow], rows)
+    rows = session.execute(stmt.order_by(DamageWindow.window_start).limit(limit))
+    return [StoredWindow._make(row) for row in rows]
 
 
 def delete_derived_windows(session: Session, bridge_id: int) -> None:
