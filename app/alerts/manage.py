@@ -11,6 +11,7 @@ from sqlalchemy.orm import Session
 
 from app.alerts import signing, targets
 from app.alerts.indicators import Indicator
+from app.alerts.rules import State
 from app.config import Settings
 from app.db.models import AlertEvent, AlertRule, Bridge, WebhookDelivery, WebhookEndpoint
 from app.db.repositories import alerts as repo
@@ -288,3 +289,42 @@ def list_attempts(
 ) -> list[tuple[Any, WebhookDelivery]]:
     require_endpoint(session, bridge_id, endpoint_id)
     return webhook_repo.list_attempts(session, endpoint_id, after_id=after_id, limit=limit)
+
+
+# --- Reading alert state for the dashboard ---
+
+#: Events drawn as markers on the trend plots: the notified transitions (a breach shorter
+#: than for_windows, pending, notified nobody and is not marked).
+MARKER_STATES: tuple[str, ...] = tuple(
+    s.value for s in (State.FIRING, State.RESOLVED, State.NO_DATA, State.ERROR)
+)
+#: A bridge's alert state is its most urgent enabled rule's, in this order.
+STATE_URGENCY: tuple[str, ...] = tuple(
+    s.value for s in (State.ERROR, State.FIRING, State.NO_DATA, State.PENDING, State.RESOLVED, State.NORMAL)
+)
+
+
+def rules_by_bridge(session: Session, bridge_ids: Sequence[int]) -> dict[int, list[AlertRule]]:
+    """Every rule of each bridge, by id (one query however many bridges)."""
+    result: dict[int, list[AlertRule]] = {bridge_id: [] for bridge_id in bridge_ids}
+    for rule in repo.rules_of_bridges(session, bridge_ids):
+        result[rule.bridge_id].append(rule)
+    return result
+
+
+def bridge_alert_state(rules: Sequence[AlertRule]) -> str | None:
+    """The most urgent state among the enabled rules; None when no rule is enabled."""
+    states = {rule.state for rule in rules if rule.enabled}
+    return next((state for state in STATE_URGENCY if state in states), None)
+
+
+def recent_events(session: Session, bridge_id: int, limit: int) -> list[AlertEvent]:
+    """The bridge's newest events, newest first."""
+    return repo.newest_events(session, bridge_id, limit)
+
+
+def marker_events(
+    session: Session, bridge_id: int, start: datetime | None, end: datetime | None, limit: int
+) -> list[repo.EventMarker]:
+    """The notified events whose window overlaps [start, end), oldest first (the newest ``limit``)."""
+    return repo.events_in_period(session, bridge_id, MARKER_STATES, start, end, limit)

@@ -1,8 +1,8 @@
 """What the dashboard pages show, as view models: read-only, no HTTP, no SQL.
 
-The alerting and scoring parts of the product (damage score, DI threshold, noise floor,
-alert state, events and rules) are built elsewhere; their fields here are ``None`` until
-that data exists, and the pages say "not available yet" instead of showing a number.
+Alert rules, their states and events are read through app.alerts.manage, the same use cases
+as the alerts API. A field with no data behind it (no rule, no calibrated baseline) is
+``None``, and the pages say so instead of showing a number.
 """
 
 from __future__ import annotations
@@ -14,11 +14,15 @@ import numpy as np
 from numpy.typing import NDArray
 from sqlalchemy.orm import Session
 
+from app.alerts import manage as alerts
+from app.alerts.indicators import Indicator, score_threshold_of
 from app.analysis.damage_index import mean_and_std_from_sums
 from app.analysis.static_estimate import filter_span_samples, moving_average_static
 from app.clock import utc_now
-from app.db.models import Bridge, DamageWindow, Passage
+from app.db.models import AlertEvent, AlertRule, Baseline, Bridge, DamageWindow, Passage
 from app.db.repositories import dashboard as repo
+from app.db.repositories.alerts import EventMarker
+from app.db.repositories.baselines import baselines_by_ids
 from app.db.repositories.bridges import list_bridges
 from app.db.repositories.dashboard import WindowPoint
 from app.db.repositories.passages import decode_trace_row
@@ -41,6 +45,9 @@ DEFAULT_RANGE = "30d"
 MAX_TREND_WINDOWS = 5000
 RECENT_PASSAGES = 20
 MAX_BRIDGES_LISTED = 500
+RECENT_ALERT_EVENTS = 20
+#: Alert markers drawn at most (the newest of the range); a bridge has one event per state change.
+MAX_ALERT_MARKERS = 2000
 
 
 @dataclass(frozen=True)
@@ -54,10 +61,15 @@ class BridgeOverview:
     backlog: int  # queued + processing
     rejected: int
     has_baseline: bool
-    # Not built yet: filled once the alerting and scoring data exist.
     damage_score: float | None = None
+    #: The lowest trigger of the enabled di_percent rules (None: no such rule).
     di_threshold_percent: float | None = None
+    #: The lowest trigger of the enabled damage_score rules ('auto': the active baseline's
+    #: calibrated threshold); without such a rule, the calibrated threshold the API shows.
+    score_threshold: float | None = None
+    #: The most urgent state of the enabled rules (None: no enabled rule).
     alert_state: str | None = None
+    rules: list[AlertRule] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -92,8 +104,17 @@ class BridgePage:
     baselines: list[views.BaselineSummary]
     recent_passages: list[Passage]
     noise_floor_percent: float | None = None
-    alert_events: list[object] | None = None
-    alert_rules: list[object] | None = None
+    #: The newest events, newest first (the events table).
+    alert_events: list[AlertEvent] = field(default_factory=list)
+    #: The notified events of the time range, oldest first (the plots' markers).
+    alert_markers: list[EventMarker] = field(default_factory=list)
+    rule_names: dict[int, str] = field(default_factory=dict)
+    #: Each rule's trigger as evaluated now ('auto' resolved; None: the rule waits).
+    rule_thresholds: dict[int, float | None] = field(default_factory=dict)
+
+    @property
+    def alert_rules(self) -> list[AlertRule]:
+        return self.overview.rules
 
 
 @dataclass(frozen=True)
@@ -119,6 +140,34 @@ def _day_start(moment: datetime) -> datetime:
     return moment.astimezone(UTC).replace(hour=0, minute=0, second=0, microsecond=0)
 
 
+def rule_threshold(rule: AlertRule, bridge: Bridge, baseline: Baseline | None) -> float | None:
+    """The rule's trigger as its evaluation uses it ('auto': the baseline's calibrated score
+    threshold, None while there is none)."""
+    if rule.threshold_auto:
+        return score_threshold_of(baseline, bridge.window_s)
+    return rule.trigger_threshold
+
+
+def _lowest(values: list[float | None]) -> float | None:
+    present = [v for v in values if v is not None]
+    return min(present) if present else None
+
+
+def _thresholds(
+    bridge: Bridge, rules: list[AlertRule], baseline: Baseline | None
+) -> tuple[float | None, float | None]:
+    """(DI threshold %, score threshold) of a bridge: the lowest trigger of its enabled rules
+    on each indicator, the first to alarm; the score's falls back to the calibrated one."""
+    enabled = [r for r in rules if r.enabled]
+    di = _lowest([r.trigger_threshold for r in enabled if r.indicator == Indicator.DI_PERCENT])
+    score_rules = [r for r in enabled if r.indicator == Indicator.DAMAGE_SCORE]
+    if score_rules:
+        score = _lowest([rule_threshold(r, bridge, baseline) for r in score_rules])
+    else:
+        score = score_threshold_of(baseline, bridge.window_s)
+    return di, score
+
+
 def overviews(session: Session, bridges: list[Bridge], now: datetime | None = None) -> list[BridgeOverview]:
     """The bridges-list figures of each bridge, in a fixed number of queries."""
     ids = [b.id for b in bridges]
@@ -127,6 +176,11 @@ def overviews(session: Session, bridges: list[Bridge], now: datetime | None = No
     last = repo.last_measured_at(session, ids)
     today = repo.passages_since(session, ids, _day_start(now))
     counts = repo.status_counts(session, ("queued", "processing", "rejected"))
+    rules = alerts.rules_by_bridge(session, ids)
+    baselines = baselines_by_ids(session, [b.active_baseline_id for b in bridges if b.active_baseline_id])
+    thresholds = {
+        b.id: _thresholds(b, rules[b.id], baselines.get(b.active_baseline_id or 0)) for b in bridges
+    }
     return [
         BridgeOverview(
             bridge=b,
@@ -137,6 +191,10 @@ def overviews(session: Session, bridges: list[Bridge], now: datetime | None = No
             rejected=counts.get((b.id, "rejected"), 0),
             has_baseline=b.active_baseline_id is not None,
             damage_score=getattr(latest.get(b.id), "damage_score", None),
+            di_threshold_percent=thresholds[b.id][0],
+            score_threshold=thresholds[b.id][1],
+            alert_state=alerts.bridge_alert_state(rules[b.id]),
+            rules=rules[b.id],
         )
         for b in bridges
     ]
@@ -241,6 +299,15 @@ def bridge_page(
         pattern_by_group=pattern_by_group(pattern, groups),
         baselines=views.list_baselines(session, bridge, None, 50),
         recent_passages=repo.recent_passages(session, bridge_id, RECENT_PASSAGES),
+        alert_events=alerts.recent_events(session, bridge_id, RECENT_ALERT_EVENTS),
+        alert_markers=alerts.marker_events(
+            session, bridge_id, time_range.start, time_range.end, MAX_ALERT_MARKERS
+        ),
+        rule_names={rule.id: rule.name for rule in overview.rules},
+        rule_thresholds={
+            rule.id: rule_threshold(rule, bridge, views.active_baseline(session, bridge))
+            for rule in overview.rules
+        },
     )
 
 

@@ -7,13 +7,15 @@ say so (Plotly is given naive UTC strings, since it does not read zone offsets).
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
 
-from app.services.dashboard import GroupPattern, PassagePage, WindowPoint
+from app.services.dashboard import EventMarker, GroupPattern, PassagePage, WindowPoint
 from app.services.views import BaselineDetailView
 
 Figure = dict[str, Any]
@@ -25,6 +27,13 @@ MAX_TRACE_POINTS = 2000
 
 _FONT = {"family": "system-ui, sans-serif", "size": 13}
 _GROUP_COLOURS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf"]
+#: One look per alert state, told apart by shape as well as colour (for colour-blind readers).
+ALERT_MARKER_STYLE: dict[str, dict[str, Any]] = {
+    "firing": {"symbol": "triangle-up", "color": "#d62728", "size": 14},
+    "resolved": {"symbol": "diamond", "color": "#2ca02c", "size": 12},
+    "no_data": {"symbol": "square", "color": "#7f7f7f", "size": 11},
+    "error": {"symbol": "x", "color": "#ff7f0e", "size": 13},
+}
 
 
 def utc_string(moment: datetime) -> str:
@@ -46,15 +55,111 @@ def _finite(value: float | None) -> float | None:
     return value if value is not None and math.isfinite(value) else None
 
 
+def _centre(start: datetime, end: datetime) -> datetime:
+    return start + (end - start) / 2
+
+
+def marker_position(event: EventMarker, text: Callable[[datetime], str] = utc_string) -> tuple[str, float]:
+    """Where an alert event is drawn: (x, y) on its indicator's panel.
+
+    x is its window's centre, as the trend's points are (an event without a window, no_data
+    before any window counted, at its ``occurred_at``); y is the indicator's value that caused
+    it, else its threshold (no value: the marker sits on the line it is judged against), else 0.
+    """
+    if event.window_start is not None and event.window_end is not None:
+        x = text(_centre(event.window_start, event.window_end))
+    else:
+        x = text(event.occurred_at)
+    for value in (event.value, event.threshold):
+        if value is not None and math.isfinite(value):
+            return x, value
+    return x, 0.0
+
+
+def alert_marker_traces(
+    events: list[EventMarker], rule_names: dict[int, str], *, score_axis: str, di_axis: str
+) -> list[dict[str, Any]]:
+    """One scatter trace per (panel, state): damage-score events on the score panel, DI and
+    group-DI events on the DI panel. ``customdata`` per marker: [event id, rule name, from state,
+    threshold, acknowledgement]; the hover text is one template per trace, not a string per
+    marker (a year of events would otherwise double the page)."""
+    # Many events share a window: each time is formatted once (strftime dominated the figure).
+    text = functools.cache(utc_string)
+    panels: dict[tuple[str, str], list[EventMarker]] = {}
+    for event in events:
+        axis = score_axis if event.indicator == "damage_score" else di_axis
+        panels.setdefault((axis, event.to_state), []).append(event)
+    traces: list[dict[str, Any]] = []
+    shown: set[str] = set()
+    for (axis, state), members in sorted(panels.items()):
+        style = ALERT_MARKER_STYLE.get(state, {"symbol": "star", "color": "#000", "size": 12})
+        positions = [marker_position(e, text) for e in members]
+        traces.append(
+            {
+                "type": "scatter",
+                "mode": "markers",
+                "name": f"alert: {state}",
+                "legendgroup": f"alert-{state}",
+                "showlegend": state not in shown,
+                "x": [x for x, _ in positions],
+                "y": [y for _, y in positions],
+                "customdata": [
+                    [
+                        e.id,
+                        rule_names.get(e.rule_id, f"rule {e.rule_id}"),
+                        e.from_state,
+                        e.threshold,
+                        f"<br>acknowledged by {e.acknowledged_by}" if e.acknowledged_by else "",
+                    ]
+                    for e in members
+                ],
+                "hovertemplate": (
+                    f"<b>{state}</b> (%{{customdata[2]}} → {state}): %{{customdata[1]}}<br>"
+                    "value %{y:.2f}, threshold %{customdata[3]:.2f}<br>"
+                    "window centre %{x} UTC%{customdata[4]}<extra></extra>"
+                ),
+                "marker": {
+                    "symbol": style["symbol"],
+                    "color": style["color"],
+                    "size": style["size"],
+                    "line": {"color": "#111", "width": 1},
+                },
+                "xaxis": "x",
+                "yaxis": axis,
+            }
+        )
+        shown.add(state)
+    return traces
+
+
+def _threshold_line(value: float, axis: str, colour: str, label: str) -> dict[str, Any]:
+    return {
+        "type": "line",
+        "xref": "paper",
+        "x0": 0,
+        "x1": 1,
+        "yref": axis,
+        "y0": value,
+        "y1": value,
+        "line": {"color": colour, "dash": "dash", "width": 1.5},
+        "name": label,
+    }
+
+
 def trend_figure(
     windows: list[WindowPoint],
     groups: list[str],
     *,
     threshold_percent: float | None = None,
     noise_floor_percent: float | None = None,
+    score_threshold: float | None = None,
+    alert_events: list[EventMarker] | None = None,
+    rule_names: dict[int, str] | None = None,
 ) -> Figure:
-    """DI per window (overall and per group) on top, coverage below; thin windows drawn hollow."""
-    mids = [utc_string(w.window_start + (w.window_end - w.window_start) / 2) for w in windows]
+    """Damage score per window on top, DI (overall and per group) in the middle, coverage
+    below, on one UTC time axis; thin windows drawn hollow; alert events as markers on the
+    panel of their indicator. ``data[0]`` is the overall DI."""
+    mids = [utc_string(_centre(w.window_start, w.window_end)) for w in windows]
     coverage_pct = [None if w.coverage is None else 100.0 * w.coverage for w in windows]
     thin = [w.coverage is not None and w.coverage < THIN_COVERAGE for w in windows]
     hover = [
@@ -101,6 +206,26 @@ def trend_figure(
         )
     data.append(
         {
+            "type": "scatter",
+            "mode": "lines+markers",
+            "name": "damage score",
+            "x": mids,
+            "y": [_finite(w.damage_score) for w in windows],
+            "customdata": hover,
+            "hovertemplate": "score %{y:.2f}<br>%{customdata}<extra></extra>",
+            "line": {"color": "#6a3d9a", "width": 2},
+            "marker": {
+                "size": 7,
+                "color": ["#fff" if t else "#6a3d9a" for t in thin],
+                "line": {"color": "#6a3d9a", "width": 1.5},
+                "symbol": ["circle-open" if t else "circle" for t in thin],
+            },
+            "xaxis": "x",
+            "yaxis": "y3",
+        }
+    )
+    data.append(
+        {
             "type": "bar",
             "name": "coverage",
             "x": mids,
@@ -112,32 +237,24 @@ def trend_figure(
             "showlegend": True,
         }
     )
-    shapes = []
-    for value, colour, label in (
-        (threshold_percent, "#d62728", "threshold"),
-        (noise_floor_percent, "#888", "noise floor"),
-    ):
-        if value is not None:
-            shapes.append(
-                {
-                    "type": "line",
-                    "xref": "paper",
-                    "x0": 0,
-                    "x1": 1,
-                    "yref": "y",
-                    "y0": value,
-                    "y1": value,
-                    "line": {"color": colour, "dash": "dash", "width": 1.5},
-                    "name": label,
-                }
-            )
+    data += alert_marker_traces(alert_events or [], rule_names or {}, score_axis="y3", di_axis="y")
+    shapes = [
+        _threshold_line(value, axis, colour, label)
+        for value, axis, colour, label in (
+            (threshold_percent, "y", "#d62728", "DI threshold"),
+            (noise_floor_percent, "y", "#888", "noise floor"),
+            (score_threshold, "y3", "#d62728", "score threshold"),
+        )
+        if value is not None and math.isfinite(value)
+    ]
     layout = _layout(
-        title={"text": "Damage index per window", "x": 0.01},
+        title={"text": "Damage score and damage index per window", "x": 0.01},
         xaxis={"title": {"text": "Window centre (UTC)"}, "type": "date", "anchor": "y2"},
-        yaxis={"title": {"text": "DI (%)"}, "domain": [0.32, 1.0], "zeroline": True},
-        yaxis2={"title": {"text": "Coverage (%)"}, "domain": [0.0, 0.22], "range": [0, 105]},
+        yaxis={"title": {"text": "DI (%)"}, "domain": [0.3, 0.63], "zeroline": True},
+        yaxis2={"title": {"text": "Coverage (%)"}, "domain": [0.0, 0.2], "range": [0, 105]},
+        yaxis3={"title": {"text": "Damage score (–)"}, "domain": [0.7, 1.0], "zeroline": True},
         shapes=shapes,
-        height=520,
+        height=700,
         bargap=0.1,
     )
     return {"data": data, "layout": layout}

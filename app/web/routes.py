@@ -138,6 +138,9 @@ def bridge_page(
         page.groups,
         threshold_percent=page.overview.di_threshold_percent,
         noise_floor_percent=page.noise_floor_percent,
+        score_threshold=page.overview.score_threshold,
+        alert_events=page.alert_markers,
+        rule_names=page.rule_names,
     )
     return _render(
         request,

@@ -8,8 +8,13 @@ from datetime import datetime, timedelta
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from sqlalchemy import update
 
+from app.alerts import evaluation
+from app.clock import utc_now
 from app.config import Settings
+from app.db.engine import unit_of_work
+from app.db.models import Passage
 from app.main import create_app
 from app.worker.loop import Worker
 from tests.factories import T0
@@ -48,8 +53,60 @@ def post_fleet(
         assert response.status_code == 200, response.text
 
 
-def load_story(client: TestClient) -> dict:
-    """3 healthy days (the baseline), 1 healthy day after it, 2 damaged days; worker drained."""
+#: Rules of the alert story: (body, what the story makes of it).
+ALERT_RULES = [
+    {"name": "DI over 10 %", "indicator": "di_percent", "threshold": 10.0},  # firing, no_data, resolved
+    {"name": "score auto", "indicator": "damage_score", "threshold": "auto"},  # firing, no_data, firing
+    {"name": "group B DI", "indicator": "group_di_percent", "sensor_group": "B", "threshold": 10.0},
+    {  # rejected share over 5 %: error
+        "name": "rejections",
+        "indicator": "di_percent",
+        "threshold": 150.0,  # over any DI of the story: only the rejections move it
+        "max_rejected_share": 0.05,
+        "rejected_lookback_s": 90 * 86400,
+    },
+]
+
+
+def _tick(client: TestClient, now: datetime) -> None:
+    """The periodic evaluation (the delivery thread's tick, which no test app runs), at ``now``."""
+    app = client.app
+    with unit_of_work(app.state.session_factory) as session:  # type: ignore[attr-defined]
+        evaluation.tick(session, now)
+
+
+def drive_alerts(client: TestClient, bridge_id: int, rule_ids: list[int]) -> None:
+    """Take the story's rules through every notified state, by the evaluation's own paths.
+
+    The activation (before this) fired the DI, score and group rules on the damaged days. Two
+    hours without a processed passage: no_data (and error for the rejections rule, once 6 of
+    the 72 passages are marked rejected, as the worker does after its attempts). Back at the
+    real time with the DI rule's trigger raised to 70 % (over the newest window's 68 %): the DI
+    rule resolves, the others fire again.
+    """
+    app = client.app
+    with unit_of_work(app.state.session_factory) as session:  # type: ignore[attr-defined]
+        session.execute(
+            update(Passage)
+            .where(Passage.bridge_id == bridge_id)
+            .where(Passage.vendor_passage_id.in_([f"later-{i}" for i in range(6)]))
+            .values(status="rejected", last_error="marked by the dashboard story")
+        )
+    now = utc_now()
+    _tick(client, now + timedelta(hours=2))
+    response = client.patch(f"/v1/bridges/{bridge_id}/alert-rules/{rule_ids[0]}", json={"threshold": 70.0})
+    assert response.status_code == 200, response.text
+    _tick(client, now + timedelta(seconds=1))
+    response = client.get(f"/v1/bridges/{bridge_id}/alerts?limit=1000")
+    states = {e["to_state"] for e in response.json()["items"]}
+    assert {"firing", "resolved", "no_data", "error"} <= states, states
+
+
+def load_story(client: TestClient, *, alerts: bool = False) -> dict:
+    """3 healthy days (the baseline), 1 healthy day after it, 2 damaged days; worker drained.
+
+    With ``alerts`` the bridge also has :data:`ALERT_RULES`, created before the baseline is
+    activated, and their events in every notified state (:func:`drive_alerts`)."""
     response = client.post("/v1/bridges", json=bridge_body("Dashboard bridge", min_passages_per_bin=1))
     assert response.status_code == 201, response.text
     bridge = response.json()
@@ -59,12 +116,20 @@ def load_story(client: TestClient) -> dict:
     post_fleet(client, bridge_id, 24, T0 + 4 * DAY, 2 * DAY, prefix="damaged", seed=3, damage=0.5)
     app = client.app
     assert Worker(app.state.session_factory, app.state.settings).drain() == 72  # type: ignore[attr-defined]
+    rule_ids = []
+    for rule in ALERT_RULES if alerts else []:
+        response = client.post(f"/v1/bridges/{bridge_id}/alert-rules", json=rule)
+        assert response.status_code == 201, response.text
+        rule_ids.append(response.json()["id"])
     response = client.post(
         f"/v1/bridges/{bridge_id}/baselines",
         json={"name": "healthy days", "start": iso_z(T0), "end": iso_z(T0 + 3 * DAY), "activate": True},
     )
     assert response.status_code == 201, response.text
     bridge["baseline"] = response.json()
+    if alerts:
+        drive_alerts(client, bridge_id, rule_ids)
+        bridge["rule_ids"] = rule_ids
     return bridge
 
 
@@ -77,3 +142,8 @@ def web_client(database_url: str) -> Iterator[TestClient]:
 @pytest.fixture
 def story(web_client: TestClient) -> dict:
     return load_story(web_client)
+
+
+@pytest.fixture
+def alert_story(web_client: TestClient) -> dict:
+    return load_story(web_client, alerts=True)

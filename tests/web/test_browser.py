@@ -14,6 +14,7 @@ import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -76,7 +77,7 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveSite]:
     upgrade_to_head(database_url)
     settings = Settings(database_url=database_url)
     with TestClient(create_app(settings)) as loader:
-        bridge = load_story(loader)
+        bridge = load_story(loader, alerts=True)
     port = _free_port()
     server = uvicorn.Server(
         uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning")
@@ -161,6 +162,50 @@ def test_bridge_page_plots_the_api_values(page: tuple[Any, Visit], site: LiveSit
     assert sorted(a1) == pytest.approx(
         sorted(c["mean_daf"] for c in pattern["cells"] if c["sensor_code"] == "A1" and c["count"])
     )
+
+
+def _window_centre(event: dict) -> str:
+    """The plot's x of an event: its window's centre as naive UTC (what the page hands Plotly)."""
+    start = datetime.fromisoformat(event["window_start"].replace("Z", "+00:00"))
+    end = datetime.fromisoformat(event["window_end"].replace("Z", "+00:00"))
+    return (start + (end - start) / 2).strftime("%Y-%m-%d %H:%M:%S")
+
+
+def test_alert_markers_are_the_api_events(page: tuple[Any, Visit], site: LiveSite) -> None:
+    p, visit = page
+    bridge_id = site.bridge["id"]
+    _open(p, visit, site, f"/bridges/{bridge_id}?range=all", "bridge-alerts", ["trend-plot"])
+    events = site.api.get(f"/v1/bridges/{bridge_id}/alerts", params={"limit": 1000}).json()["items"]
+    expected = sorted(
+        (
+            e["id"],
+            e["to_state"],
+            "y3" if e["indicator"] == "damage_score" else "y",
+            _window_centre(e),
+            e["value"],
+        )
+        for e in events
+        if e["to_state"] in ("firing", "resolved", "no_data", "error")
+    )
+    # What Plotly holds after drawing (its own copy of the data), one row per marker.
+    plotted = p.evaluate(
+        """Array.from(document.getElementById('trend-plot').data)
+             .filter(t => t.name.startsWith('alert: '))
+             .flatMap(t => t.x.map((x, i) => [t.customdata[i][0], t.name.slice(7), t.yaxis, x, t.y[i]]))"""
+    )
+    assert len(expected) == 10 and {row[1] for row in expected} == {"firing", "resolved", "no_data", "error"}
+    assert sorted(tuple(row) for row in plotted) == [tuple(row) for row in expected]
+    # Drawn: each state has its legend entry, and every marker is a drawn point.
+    legend = p.evaluate(
+        "Array.from(document.querySelectorAll('#trend-plot .legend .legendtext')).map(t => t.textContent)"
+    )
+    assert {"alert: firing", "alert: resolved", "alert: no_data", "alert: error"} <= set(legend)
+    drawn = p.evaluate(
+        """Array.from(document.querySelectorAll('#trend-plot .scatterlayer .trace'))
+             .filter(g => (g.__data__ && g.__data__[0] && g.__data__[0].trace.name || '').startsWith('alert: '))
+             .reduce((n, g) => n + g.querySelectorAll('.points path').length, 0)"""
+    )
+    assert drawn == len(expected)
 
 
 def test_time_range_control_changes_the_plot(page: tuple[Any, Visit], site: LiveSite) -> None:

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from datetime import datetime
 
-from sqlalchemy import func, select
+from sqlalchemy import and_, func, or_, select
 from sqlalchemy.orm import Session
 
 from app.db.models import AlertEvent, AlertRule, DamageWindow, Passage
@@ -142,3 +143,84 @@ def list_events(
     if after_id is not None:
         query = query.where(AlertEvent.id > after_id)
     return list(session.scalars(query))
+
+
+def rules_of_bridges(session: Session, bridge_ids: Sequence[int]) -> list[AlertRule]:
+    """Every rule of the given bridges, by bridge and id (one query for the bridges list)."""
+    if not bridge_ids:
+        return []
+    return list(
+        session.scalars(
+            select(AlertRule)
+            .where(AlertRule.bridge_id.in_(list(bridge_ids)))
+            .order_by(AlertRule.bridge_id, AlertRule.id)
+        )
+    )
+
+
+def newest_events(session: Session, bridge_id: int, limit: int) -> list[AlertEvent]:
+    """The bridge's newest events, newest first (ids are handed out in the order they happen)."""
+    return list(
+        session.scalars(
+            select(AlertEvent)
+            .where(AlertEvent.bridge_id == bridge_id)
+            .order_by(AlertEvent.id.desc())
+            .limit(limit)
+        )
+    )
+
+
+@dataclass(frozen=True)
+class EventMarker:
+    """An alert event as a plot marker needs it (no ``details``: a JSON column per row would
+    cost more to decode than the rest of the marker)."""
+
+    id: int
+    rule_id: int
+    from_state: str
+    to_state: str
+    indicator: str
+    value: float | None
+    threshold: float | None
+    window_start: datetime | None
+    window_end: datetime | None
+    occurred_at: datetime
+    acknowledged_by: str | None
+
+
+def events_in_period(
+    session: Session,
+    bridge_id: int,
+    states: Sequence[str],
+    start: datetime | None,
+    end: datetime | None,
+    limit: int,
+) -> list[EventMarker]:
+    """The newest ``limit`` events into ``states`` whose window overlaps [start, end), oldest first.
+
+    By window, not by ``occurred_at``: a late passage or a baseline activation evaluates old
+    windows long after their time, and a trend plot places an event at its window. An event
+    without a window (no_data before any window counted) is placed at ``occurred_at``.
+    A bridge has few events (one per state change), so the bridge's slice of
+    ix_alert_events_bridge_occurred is read and filtered; no index on the windows is needed.
+    """
+    e = AlertEvent
+    query = select(
+        e.id,
+        e.rule_id,
+        e.from_state,
+        e.to_state,
+        e.indicator,
+        e.value,
+        e.threshold,
+        e.window_start,
+        e.window_end,
+        e.occurred_at,
+        e.acknowledged_by,
+    ).where(e.bridge_id == bridge_id, e.to_state.in_(list(states)))
+    if start is not None:
+        query = query.where(or_(e.window_end > start, and_(e.window_end.is_(None), e.occurred_at >= start)))
+    if end is not None:
+        query = query.where(or_(e.window_start < end, and_(e.window_start.is_(None), e.occurred_at < end)))
+    rows = session.execute(query.order_by(e.id.desc()).limit(limit)).all()
+    return [EventMarker(*row) for row in reversed(rows)]

@@ -33,6 +33,14 @@ def get_baseline(session: Session, baseline_id: int) -> Baseline | None:
     return session.get(Baseline, baseline_id)
 
 
+def baselines_by_ids(session: Session, baseline_ids: Sequence[int]) -> dict[int, Baseline]:
+    """The given baselines by id, in one query (the bridges list's active baselines)."""
+    if not baseline_ids:
+        return {}
+    rows = session.scalars(select(Baseline).where(Baseline.id.in_(sorted(set(baseline_ids)))))
+    return {b.id: b for b in rows}
+
+
 def baseline_bins(session: Session, baseline_id: int) -> list[BaselineBin]:
     return list(
         session.scalars(

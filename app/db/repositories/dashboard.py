@@ -27,6 +27,7 @@ class WindowPoint:
     coverage: float | None
     n_cells: int
     baseline_id: int | None
+    damage_score: float | None = None
 
 
 def latest_windows(session: Session, bridge_ids: list[int]) -> dict[int, DamageWindow]:
@@ -102,6 +103,7 @@ def window_points(
         w.coverage,
         w.n_cells,
         w.baseline_id,
+        w.damage_score,
     ).where(w.bridge_id == bridge_id)
     if start is not None:
         stmt = stmt.where(w.window_end > start)
@@ -118,6 +120,7 @@ def window_points(
             coverage=r[5],
             n_cells=int(r[6]),
             baseline_id=r[7],
+            damage_score=r[8],
         )
         for r in reversed(rows)
     ]
