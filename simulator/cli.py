@@ -49,7 +49,11 @@ def _load(args: argparse.Namespace) -> scen.Scenario:
         value = getattr(args, name, None)
         if value is not None:
             overrides[name] = value
-    return base.with_overrides(**overrides) if overrides else base
+    scenario = base.with_overrides(**overrides) if overrides else base
+    codes = getattr(args, "sensors", None)
+    if codes:
+        scenario = scenario.with_sensors([c.strip() for c in codes.split(",") if c.strip()])
+    return scenario
 
 
 def _emit(text: str, path: str | None) -> None:
@@ -81,6 +85,12 @@ def _add_scenario_options(parser: argparse.ArgumentParser, speed: bool = True) -
     )
     if speed:
         parser.add_argument("--speed-m-s", type=float, dest="speed_m_s", help="vehicle speed, m/s")
+    parser.add_argument(
+        "--sensors",
+        metavar="CODES",
+        help="keep only these gauges, comma-separated, e.g. A3,B3,C3 (the README's 3-sensor bridge; "
+        "default: every gauge of the scenario, the paper's 15 A1-C5)",
+    )
 
 
 def _speeds(args: argparse.Namespace) -> NDArray[np.float64]:
@@ -229,6 +239,7 @@ def cmd_feed(args: argparse.Namespace) -> int:
         baseline_after=args.baseline_after,
         baseline_wait_s=args.baseline_wait_s,
         heartbeat_file=args.heartbeat_file,
+        stop_after_refusals=args.stop_after_refusals,
     )
     return feed.run_feed(built, options)
 
@@ -396,7 +407,9 @@ def build_parser() -> argparse.ArgumentParser:
         "feed",
         help="post simulated passages to a running service",
         description="Post simulated passages (seeded random speeds) to POST /v1/bridges/{id}/passages, "
-        "retrying network errors with the same passage_id.",
+        "retrying network errors, 429 and 5xx with the same passage_id; stops after repeated identical "
+        "refusals (--stop-after-refusals). The last line on stdout is a JSON summary: sent, accepted, "
+        "replayed, refused (by status), elapsed_s, stopped_reason.",
     )
     _add_scenario_options(p, speed=False)
     p.add_argument("--url", default=feed.FeedOptions.url, help="service base URL")
@@ -472,7 +485,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--heartbeat-file", metavar="PATH", help="touch this file after each passage (a health check)"
     )
-    p.add_argument("--json", action="store_true", help="JSON summary on stdout")
+    p.add_argument(
+        "--stop-after-refusals",
+        type=int,
+        default=feed.FeedOptions.stop_after_refusals,
+        metavar="N",
+        help="stop after N consecutive passages refused (4xx) with the same status and problem type, "
+        f"with one line saying what the server answered (default {feed.DEFAULT_STOP_AFTER_REFUSALS}; 0: never)",
+    )
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="progress messages (registration, baseline) as JSON lines too; "
+        "the final summary is always one JSON line on stdout",
+    )
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_feed)
 

@@ -12,6 +12,13 @@ their measurement period (``POST /v1/bridges/{id}/baselines``), retrying while t
 answers 409 because some of them are still queued, then goes on sending: the passages after
 it get DI values. With ``heartbeat_file`` the file is touched after each passage and each
 wait (``shm check-heartbeat`` is the container's health check).
+
+A refusal (a 4xx answer) is the service saying the passage is wrong, and the next one, built
+the same way, will be refused the same way: after ``stop_after_refusals`` (default
+:data:`DEFAULT_STOP_AFTER_REFUSALS`) consecutive passages refused with the same status and
+problem ``type``, the feed stops with one line on stderr saying what the server answered,
+instead of sending the rest. Each run of identical refusals is reported once, not per passage.
+The last line on stdout is always the summary, one JSON object (:func:`summary_document`).
 """
 
 from __future__ import annotations
@@ -34,7 +41,20 @@ from simulator.registration import bridge_registration
 if TYPE_CHECKING:
     import httpx
 
-__all__ = ["FeedOptions", "build_baseline", "is_network_error", "post_with_retry", "run_feed"]
+__all__ = [
+    "DEFAULT_STOP_AFTER_REFUSALS",
+    "FeedOptions",
+    "RefusalRun",
+    "build_baseline",
+    "is_network_error",
+    "post_with_retry",
+    "run_feed",
+]
+
+#: Consecutive passages refused with the same status and problem type before the feed stops.
+#: Five: one or two may be a transient conflict (a 409 of a replayed id); five in a row of the
+#: same kind is a feed that does not fit the bridge (unknown sensors, a clock in the future).
+DEFAULT_STOP_AFTER_REFUSALS = 5
 
 
 @dataclass(frozen=True)
@@ -83,6 +103,9 @@ class FeedOptions:
         How long to keep retrying the baseline while passages are still queued, s.
     heartbeat_file : str or None
         Touched after each passage and each wait.
+    stop_after_refusals : int
+        Stop after this many consecutive passages refused (4xx) with the same status and
+        problem ``type``; 0: never stop, send all ``count``.
     """
 
     url: str = "http://127.0.0.1:8000"
@@ -110,6 +133,104 @@ class FeedOptions:
     baseline_after: int = 0
     baseline_wait_s: float = 600.0
     heartbeat_file: str | None = None
+    stop_after_refusals: int = DEFAULT_STOP_AFTER_REFUSALS
+
+
+def _problem(response: httpx.Response) -> dict[str, Any]:
+    """The answer's problem document (RFC 9457), or {} when it is not one."""
+    return _json_or_empty(response)
+
+
+def describe_answer(response: httpx.Response) -> str:
+    """One line for an answer: status, problem type, title, detail and the first field error."""
+    problem = _problem(response)
+    if not problem:
+        return f"HTTP {response.status_code} {response.text[:200]!r}"
+    parts = [f"HTTP {response.status_code}", str(problem.get("type", "about:blank"))]
+    title, detail = problem.get("title"), problem.get("detail")
+    if title:
+        parts.append(f"{title!r}")
+    text = " ".join(parts)
+    if detail:
+        text += f": {str(detail)[:300]}"
+    errors = problem.get("errors")
+    if isinstance(errors, list) and errors and isinstance(errors[0], dict):
+        first = errors[0]
+        where = ".".join(str(p) for p in first.get("loc") or [])
+        text += f" (first error: {where + ' ' if where else ''}{str(first.get('msg', ''))[:200]})"
+    return text
+
+
+class RefusalRun:
+    """Consecutive refusals alike (same status and problem type), reported once per run.
+
+    ``refused`` returns True when the run reaches ``limit`` (the feed should stop); a
+    different answer ends the run and prints its one line.
+    """
+
+    def __init__(self, limit: int) -> None:
+        self.limit = limit
+        self.key: tuple[int, str] | None = None
+        self.count = 0
+        self.first_passage: str | None = None
+        self.description = ""
+
+    def refused(self, response: httpx.Response, passage_id: str) -> bool:
+        key = (response.status_code, str(_problem(response).get("type", "")))
+        if key != self.key:
+            self.flush()
+            self.key, self.count, self.first_passage = key, 0, passage_id
+            self.description = describe_answer(response)
+        self.count += 1
+        if not 400 <= response.status_code < 500:
+            self.flush()  # a 5xx past its retries: not a pattern of the passages; said at once
+            return False
+        return self.limit > 0 and self.count >= self.limit
+
+    def accepted(self) -> None:
+        self.flush()
+
+    def flush(self) -> None:
+        if self.key is not None and self.count:
+            print(f"\n{self.line()}", file=sys.stderr)
+        self.key, self.count = None, 0
+
+    def line(self) -> str:
+        if self.count > 1:
+            return f"shm-sim: {self.count} passages from {self.first_passage} on refused: {self.description}"
+        return f"shm-sim: passage {self.first_passage} refused: {self.description}"
+
+    def stop_line(self) -> str:
+        return (
+            f"shm-sim: stopping: {self.count} consecutive passages (from {self.first_passage}) refused alike: "
+            f"{self.description}"
+        )
+
+
+def summary_document(
+    bridge_id: int | None,
+    sent: int,
+    accepted: int,
+    replayed: int,
+    refused: dict[str, int],
+    elapsed_s: float,
+    stopped_reason: str,
+) -> dict[str, Any]:
+    """The feed's final summary (the last line on stdout, JSON).
+
+    ``sent``: passages posted; ``accepted``: new (202); ``replayed``: recognised repeats (200);
+    ``refused``: the others by final HTTP status; ``stopped_reason``: ``count_reached``,
+    ``repeated_refusals`` or ``registration_refused``.
+    """
+    return {
+        "bridge_id": bridge_id,
+        "sent": sent,
+        "accepted": accepted,
+        "replayed": replayed,
+        "refused": dict(sorted(refused.items())),
+        "elapsed_s": round(elapsed_s, 3),
+        "stopped_reason": stopped_reason,
+    }
 
 
 def post_with_retry(
@@ -225,7 +346,11 @@ def run_feed(built: scen.BuiltScenario, options: FeedOptions) -> int:
     base = options.url.rstrip("/")
     rng = np.random.default_rng(options.seed)
     prefix = options.id_prefix or f"sim-{options.seed}-{datetime.now(UTC):%Y%m%dT%H%M%S}"
-    sent = {"accepted": 0, "duplicate": 0, "rejected": 0}
+    started = time.monotonic()
+    sent = {"sent": 0, "accepted": 0, "replayed": 0}
+    refused: dict[str, int] = {}
+    refusals = RefusalRun(options.stop_after_refusals)
+    stopped_reason = "count_reached"
     measured: list[datetime] = []
     baseline_ok = True
     _beat(options)
@@ -237,10 +362,11 @@ def run_feed(built: scen.BuiltScenario, options: FeedOptions) -> int:
             body = bridge_registration(built, options.name, options.window_s, options.velocity_bin_m_s)
             response = post_with_retry(client, f"{base}/v1/bridges", body, options.retries, options.backoff_s)
             if response.status_code not in (200, 201):  # 200: the same registration, already there
-                print(
-                    f"shm-sim: registering the bridge failed: HTTP {response.status_code} {response.text}",
-                    file=sys.stderr,
+                print(f"shm-sim: registering the bridge failed: {describe_answer(response)}", file=sys.stderr)
+                summary = summary_document(
+                    None, 0, 0, 0, {}, time.monotonic() - started, "registration_refused"
                 )
+                print(json.dumps(summary))
                 return 1
             bridge_id = response.json()["id"]
             print(
@@ -285,16 +411,18 @@ def run_feed(built: scen.BuiltScenario, options: FeedOptions) -> int:
                 options.retries,
                 options.backoff_s,
             )
+            sent["sent"] += 1
             if response.status_code in (200, 202):
-                sent["accepted" if response.status_code == 202 else "duplicate"] += 1
+                sent["accepted" if response.status_code == 202 else "replayed"] += 1
+                refusals.accepted()
                 measured.append(datetime.fromisoformat(str(passage["measured_at"]).replace("Z", "+00:00")))
             else:
-                sent["rejected"] += 1
-                print(
-                    f"\nshm-sim: passage {passage['passage_id']} refused: HTTP {response.status_code} "
-                    f"{response.text[:500]}",
-                    file=sys.stderr,
-                )
+                status = str(response.status_code)
+                refused[status] = refused.get(status, 0) + 1
+                if refusals.refused(response, str(passage["passage_id"])):
+                    print(f"\n{refusals.stop_line()}", file=sys.stderr)
+                    stopped_reason = "repeated_refusals"
+                    break
             bar.update(f"{speed:.2f} m/s")
             _beat(options)
             if options.baseline_after and index + 1 == options.baseline_after:
@@ -308,6 +436,16 @@ def run_feed(built: scen.BuiltScenario, options: FeedOptions) -> int:
                     print("\nshm-sim: no passage accepted; no baseline built", file=sys.stderr)
             if options.rate_per_s > 0 and index + 1 < options.count:
                 time.sleep(1.0 / options.rate_per_s)
-    summary = {"bridge_id": bridge_id, **sent}
-    print(json.dumps(summary) if options.json_output else f"sent {options.count}: {sent}")
-    return 0 if sent["rejected"] == 0 and baseline_ok else 1
+        if stopped_reason != "repeated_refusals":
+            refusals.flush()
+    summary = summary_document(
+        bridge_id,
+        sent["sent"],
+        sent["accepted"],
+        sent["replayed"],
+        refused,
+        time.monotonic() - started,
+        stopped_reason,
+    )
+    print(json.dumps(summary))
+    return 0 if not refused and baseline_ok else 1

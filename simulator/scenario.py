@@ -55,6 +55,7 @@ names it, never silently ignored.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -162,6 +163,38 @@ class Scenario(_Strict):
         data.update({k: v for k, v in changes.items() if v is not None})
         data["base_dir"] = self.base_dir
         return Scenario.model_validate(data)
+
+    def with_sensors(self, codes: Sequence[str]) -> Scenario:
+        """A copy keeping only the gauges named in ``codes``, in that order.
+
+        For a passage that fits a bridge registered with fewer gauges (the README's example
+        has A3, B3, C3 of the paper's 15): the service refuses a trace of an unregistered
+        sensor. Raises :class:`ScenarioError` naming unknown codes and the ones there are.
+        """
+        if self.sensors == "paper":
+            available = paper_sensors(self.bridge.span_m, getattr(self.bridge, "width_m", 0.0))
+        else:
+            available = sensors_from_dicts(item.model_dump() for item in self.sensors)
+        by_code = {s.code: s for s in available}
+        unknown = [code for code in codes if code not in by_code]
+        if unknown or not codes or len(set(codes)) != len(codes):
+            raise ScenarioError(
+                f"--sensors: need distinct codes of this scenario's gauges ({', '.join(by_code)}); "
+                f"got {', '.join(codes) or 'none'}" + (f" (unknown: {', '.join(unknown)})" if unknown else "")
+            )
+        chosen = [by_code[code] for code in codes]
+        return self.with_overrides(
+            sensors=[
+                {
+                    "code": s.code,
+                    "x_m": s.x_m,
+                    "y_m": s.y_m,
+                    "group": s.group,
+                    "depth_below_neutral_axis_m": s.depth_below_neutral_axis_m,
+                }
+                for s in chosen
+            ]
+        )
 
 
 class ScenarioError(ValueError):

@@ -212,7 +212,7 @@ def test_feed_with_start_time_resends_identical_bodies(capsys, monkeypatch):
     ]
     assert run(capsys, *argv)[0] == 0
     code, out, _ = run(capsys, *argv)
-    assert code == 0 and json.loads(out)["duplicate"] == 2
+    assert code == 0 and json.loads(out)["replayed"] == 2
     assert bodies[:2] == bodies[2:]
     assert [b["measured_at"] for b in bodies[:2]] == ["2026-12-01T00:00:00.000Z", "2026-12-01T00:00:30.000Z"]
 

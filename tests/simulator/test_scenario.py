@@ -102,3 +102,30 @@ def test_saved_road_file_gives_the_same_crossing(tmp_path):
     path.write_text(json.dumps(dict(BEAM_ROAD, road={"file": "nope.npz"})))
     with pytest.raises(scen.ScenarioError, match=r"road\.file"):
         scen.build(scen.load_scenario(path))
+
+
+def test_with_sensors_keeps_those_gauges_and_their_traces():
+    """A gauge's strain does not depend on which others are recorded: the 3-gauge crossing's
+    traces are the 15-gauge crossing's rows for A3, B3, C3 (modal superposition per gauge)."""
+    full = scen.build(scen.Scenario(speed_m_s=20.0)).run()
+    chosen = scen.Scenario(speed_m_s=20.0).with_sensors(["A3", "B3", "C3"])
+    built = scen.build(chosen)
+    assert [s.as_registration() for s in built.sensors] == [
+        {"code": "A3", "x_m": 5.0, "y_m": 4.5, "group": "A"},
+        {"code": "B3", "x_m": 10.0, "y_m": 4.5, "group": "B"},
+        {"code": "C3", "x_m": 15.0, "y_m": 4.5, "group": "C"},
+    ]
+    part = built.run()
+    rows = [full.sensor_codes.index(code) for code in ("A3", "B3", "C3")]
+    np.testing.assert_allclose(
+        part.strain_microstrain,
+        full.strain_microstrain[rows],
+        rtol=1e-9,
+        atol=1e-9 * np.abs(full.strain_microstrain).max(),
+    )
+
+
+@pytest.mark.parametrize("codes", [["A3", "X9"], [], ["A3", "A3"]])
+def test_with_sensors_names_what_is_wrong(codes):
+    with pytest.raises(scen.ScenarioError, match="A1, A2, A3"):
+        scen.Scenario().with_sensors(codes)
