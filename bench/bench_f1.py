@@ -100,6 +100,7 @@ def worker_step_ms(strain: np.ndarray) -> tuple[float, float, float | None]:
         span_m=SPAN_M,
         velocity_bin_m_s=0.3,
         window_s=86400,
+        prefilter_cutoff_hz=None,
         trace=trace,
     )
     layout = SensorLayout(tuple(range(1, len(codes) + 1)), tuple(codes), tuple(s.group for s in SENSORS))

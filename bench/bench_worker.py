@@ -10,7 +10,10 @@ windows' DI, then measures, in one run:
   same rows (status, DAF rows, accumulator upsert, window counts; psycopg, one array
   statement each, batches of 25, no locks, no DI), CPU per passage;
 * the same single worker again with 49,000 more processed passages stored (seeded by
-  bulk SQL into the same windows), for the cost's growth with stored data.
+  bulk SQL into the same windows), for the cost's growth with stored data;
+* the single worker and the analysis alone with the bridge's pre-filter set
+  (``--prefilter-cutoff-hz``, default 10 Hz, the study's choice) beside the same without it,
+  for the cost of the zero-phase low-pass (target: under 0.1 ms CPU per passage).
 
 CPU is this process's (or the worker processes') plus the PostgreSQL backends' serving
 them (read from /proc; the server runs on this machine), so it does not depend on how
@@ -218,6 +221,25 @@ def run_processes(engine: Engine, url: str, n: int, n_workers: int) -> tuple[flo
     return n / elapsed, cpu / n
 
 
+def set_cutoff(factory, bridge_id: int, cutoff_hz: float | None) -> None:  # type: ignore[no-untyped-def]
+    with unit_of_work(factory) as session:
+        bridge = session.get(Bridge, bridge_id)
+        assert bridge is not None
+        bridge.prefilter_cutoff_hz = cutoff_hz
+
+
+def analysis_cpu_s(records: list, f1_hz: float, bin_m_s: float, cutoff_hz: float | None) -> float:  # type: ignore[type-arg]
+    """Median over 5 passes of the analysis CPU s per passage, with or without the pre-filter."""
+    spacings = [3.6, 6.1, 1.3, 1.3]
+    runs = []
+    for _ in range(5):
+        cpu = time.process_time()
+        for _, _, speed, strain, _ in records:
+            analyse_passage(strain, 1000.0, f1_hz, speed, bin_m_s, spacings, prefilter_cutoff_hz=cutoff_hz)
+        runs.append((time.process_time() - cpu) / len(records))
+    return statistics.median(runs)
+
+
 def analysed_rows(engine: Engine, bridge_id: int) -> tuple[list, float]:  # type: ignore[type-arg]
     """Every live passage analysed (not timed) and the analysis CPU s per passage (timed)."""
     factory = session_factory(engine)
@@ -248,7 +270,12 @@ def analysed_rows(engine: Engine, bridge_id: int) -> tuple[list, float]:  # type
         analyse_passage(strain, 1000.0, f1_hz, speed, bin_m_s, spacings) for _, _, speed, strain, _ in records
     ]
     analysis = (time.process_time() - cpu) / len(records)
+    global _RECORDS
+    _RECORDS = (records, f1_hz, bin_m_s)
     return list(zip(records, results, strict=True)), analysis
+
+
+_RECORDS: tuple[list, float, float] = ([], 0.0, 0.0)  # type: ignore[type-arg]
 
 
 _FLOOR_SQL = [
@@ -347,6 +374,9 @@ def main() -> None:
     parser.add_argument("--passages", type=int, default=1000)
     parser.add_argument("--stored", type=int, default=50_000, help="stored passages for the growth check")
     parser.add_argument("--repeat", type=int, default=3, help="runs of each measurement; the median is shown")
+    parser.add_argument(
+        "--prefilter-cutoff-hz", type=float, default=10.0, help="cut-off for the pre-filter rows, Hz"
+    )
     args = parser.parse_args()
     n = args.passages
     name, url = create_database()
@@ -380,8 +410,14 @@ def main() -> None:
 
         load_before = os.getloadavg()[0]
         one = median_of(lambda: run_in_process(engine, admin, name, url, n))
+        set_cutoff(factory, bridge_id, args.prefilter_cutoff_hz)
+        one_filtered = median_of(lambda: run_in_process(engine, admin, name, url, n))
+        set_cutoff(factory, bridge_id, None)
         two = median_of(lambda: run_processes(engine, url, n, 2))
         analysed, analysis_s = analysed_rows(engine, bridge_id)
+        records, f1_hz, bin_m_s = _RECORDS
+        analysis_plain_s = analysis_cpu_s(records, f1_hz, bin_m_s, None)
+        analysis_filtered_s = analysis_cpu_s(records, f1_hz, bin_m_s, args.prefilter_cutoff_hz)
         write_s = statistics.median(
             raw_write_floor(engine, admin, name, bridge_id, analysed) for _ in range(args.repeat)
         )
@@ -400,6 +436,7 @@ def main() -> None:
             (f"1 worker process, {n} stored passages", one),
             (f"2 worker processes, {n} stored passages", two),
             (f"1 worker process, {args.stored} stored passages", big),
+            (f"1 worker process, {n} stored, pre-filter {args.prefilter_cutoff_hz:g} Hz", one_filtered),
         ]:
             print(f"{label:<52} {rate:>10.0f} {cpu * 1e3:>15.3f} {cpu / floor_s:>8.2f}")
         print(
@@ -409,6 +446,13 @@ def main() -> None:
         print(f"{'  of which analysis (MAF + DAF + bin + class)':<52} {'':>10} {analysis_s * 1e3:>15.3f}")
         print(
             f"{'  of which raw-SQL write (psycopg, 4 array statements)':<52} {'':>10} {write_s * 1e3:>15.3f}"
+        )
+        cutoff = f"{args.prefilter_cutoff_hz:g} Hz"
+        print(
+            f"pre-filter {cutoff}: analysis alone {analysis_plain_s * 1e3:.3f} -> {analysis_filtered_s * 1e3:.3f} "
+            f"ms CPU/passage (+{(analysis_filtered_s - analysis_plain_s) * 1e3:.3f} ms, target < 0.1 ms); "
+            f"worker {one[1] * 1e3:.3f} -> {one_filtered[1] * 1e3:.3f} ms CPU/passage "
+            f"(+{(one_filtered[1] - one[1]) * 1e3:.3f} ms)"
         )
         print(
             f"targets: 2 processes >= {TARGET_PER_S:.0f} passages/s; CPU <= {TARGET_CPU_RATIO:.0f}x floor; "

@@ -15,6 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from app.analysis.binning import velocity_bin
 from app.analysis.daf import dynamic_amplification
+from app.analysis.prefilter import lowpass_zero_phase, min_samples_to_filter
 from app.analysis.static_estimate import filter_span_samples, moving_average_static
 from app.analysis.vehicle_class import DEFAULT_GROUP_GAP_M, vehicle_class
 
@@ -52,6 +53,7 @@ def analyse_passage(
     axle_spacings_m: Sequence[float],
     *,
     group_gap_m: float = DEFAULT_GROUP_GAP_M,
+    prefilter_cutoff_hz: float | None = None,
 ) -> PassageAnalysis:
     """Static estimate, DAF per sensor, velocity bin and vehicle class of one passage.
 
@@ -71,6 +73,11 @@ def analyse_passage(
         Axle spacings front to back, m.
     group_gap_m : float, optional
         Spacing above which axles form separate groups, m.
+    prefilter_cutoff_hz : float or None, optional
+        The bridge's pre-filter cut-off, Hz: a zero-phase Butterworth low-pass
+        (`app.analysis.prefilter.lowpass_zero_phase`) of the record before the static estimate and
+        the peak, so both come from the same filtered record (as the detection study measures).
+        None (the default, and the paper's method) is no filter.
 
     Returns
     -------
@@ -80,7 +87,8 @@ def analyse_passage(
     ------
     ValueError
         On a record that is not 2-D, is empty, holds non-finite samples or is shorter than the
-        filter span, or on bad scalars.
+        filter span, or on bad scalars; on a cut-off at or above the Nyquist frequency or a
+        record too short to filter.
     """
     strain = np.asarray(strain_microstrain)
     if strain.ndim != 2 or strain.shape[0] == 0 or strain.shape[1] == 0:
@@ -97,6 +105,15 @@ def analyse_passage(
             f"record of {strain.shape[1]} samples is shorter than the filter span of {span} samples "
             f"(one natural period at {f1_hz:g} Hz and {sampling_rate_hz:g} Hz sampling)"
         )
+    if prefilter_cutoff_hz is not None:
+        if strain.shape[1] < min_samples_to_filter():
+            # lowpass_zero_phase would hand such a record back unfiltered; refuse it instead,
+            # so that every DAF of a bridge with a cut-off comes from a filtered record.
+            raise ValueError(
+                f"record of {strain.shape[1]} samples is too short for the pre-filter "
+                f"(needs at least {min_samples_to_filter()})"
+            )
+        strain = lowpass_zero_phase(strain, sampling_rate_hz, prefilter_cutoff_hz)
     static = moving_average_static(strain, span)
     return PassageAnalysis(
         daf=dynamic_amplification(strain, static),

@@ -17,9 +17,10 @@ per-bridge setting, stored with the bridge and applied identically to baseline a
 that reprocessing after a change of the cut-off is exact. ``cutoff_hz=None`` is no filter (the
 paper's unfiltered DAF, which ``shm-sim reproduce`` keeps).
 
-Edges: ``sosfiltfilt`` pads with an odd extension of ``3 * (2 * n_sections + 1)`` samples (scipy's
-default ``padlen`` for a second-order-sections filter); a record shorter than that is returned
-unfiltered rather than refused, since such a record has no meaningful DAF anyway.
+Edges: ``sosfiltfilt`` pads with an odd extension of ``3 * n_taps`` samples (scipy's default
+``padlen`` for a second-order-sections filter, 15 for order 4); a record not longer than that is
+returned unfiltered (:func:`min_samples_to_filter`); `app.analysis.passage.analyse_passage`
+refuses such a record instead, so that a bridge's DAFs all come from filtered records.
 """
 
 from __future__ import annotations
@@ -30,10 +31,25 @@ import numpy as np
 import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["DEFAULT_ORDER", "butterworth_gain", "lowpass_zero_phase"]
+__all__ = ["DEFAULT_ORDER", "butterworth_gain", "lowpass_zero_phase", "min_samples_to_filter"]
 
 DEFAULT_ORDER = 4
 """Butterworth order of each pass (the forward-backward filter has twice this roll-off)."""
+
+
+def min_samples_to_filter(order: int = DEFAULT_ORDER) -> int:
+    """Shortest record :func:`lowpass_zero_phase` filters (a shorter one it returns unchanged).
+
+    ``sosfiltfilt``'s default odd padding is ``3 * n_taps`` samples and needs a record longer than
+    that; a Butterworth of order ``n`` has ``ceil(n / 2)`` sections, ``n_taps = 2 * sections + 1``,
+    less one for an odd order (its first-order section has a zero third coefficient).
+
+    Examples
+    --------
+    >>> min_samples_to_filter(4)
+    16
+    """
+    return 3 * (2 * math.ceil(order / 2) + 1 - order % 2) + 1
 
 
 def butterworth_gain(
@@ -109,20 +125,49 @@ def lowpass_zero_phase(
         raise ValueError(f"cutoff_hz must be in (0, {0.5 * sampling_rate_hz:g}) Hz, got {cutoff_hz!r}")
     if int(order) != order or order < 1:
         raise ValueError(f"order must be a positive integer, got {order!r}")
-    sos = _design(float(cutoff_hz), float(sampling_rate_hz), int(order))
-    padlen = 3 * (2 * sos.shape[0] + 1)
-    if x.shape[-1] <= padlen:
+    if x.shape[-1] < min_samples_to_filter(int(order)):
         return x.copy()
-    return np.asarray(scipy.signal.sosfiltfilt(sos, x, axis=-1), dtype=np.float64)
+    sos, zi = _design(float(cutoff_hz), float(sampling_rate_hz), int(order))
+    return _sosfiltfilt(sos, zi, x)
 
 
-_SOS_CACHE: dict[tuple[float, float, int], NDArray[np.float64]] = {}
+def _sosfiltfilt(
+    sos: NDArray[np.float64], zi: NDArray[np.float64], x: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """``scipy.signal.sosfiltfilt(sos, x, axis=-1)``, bit for bit, with the initial state cached.
+
+    Why not scipy's: it rebuilds ``sosfilt_zi(sos)`` (a linear solve per section) and
+    re-validates its arguments on every call, which was 30 % of its 0.53 ms per passage of
+    15 x 2,000 samples; the same steps with ``zi`` computed once per design take 0.38 ms, all of
+    it in the two ``sosfilt`` passes (a test checks the output equals scipy's exactly).
+    Steps as scipy's: odd extension by ``edge`` samples, forward pass started from the
+    steady state of the first sample, backward pass likewise, extension cut off.
+    """
+    n_taps = 2 * sos.shape[0] + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
+    edge = 3 * n_taps
+    ext = np.concatenate(
+        [2.0 * x[..., :1] - x[..., edge:0:-1], x, 2.0 * x[..., -1:] - x[..., -2 : -edge - 2 : -1]], axis=-1
+    )
+    state = zi.reshape((sos.shape[0],) + (1,) * (x.ndim - 1) + (2,))
+    y, _ = scipy.signal.sosfilt(sos, ext, axis=-1, zi=state * ext[..., :1])
+    y, _ = scipy.signal.sosfilt(sos, y[..., ::-1], axis=-1, zi=state * y[..., -1:])
+    return np.ascontiguousarray(y[..., ::-1][..., edge:-edge], dtype=np.float64)
 
 
-def _design(cutoff_hz: float, sampling_rate_hz: float, order: int) -> NDArray[np.float64]:
+_SOS_CACHE: dict[tuple[float, float, int], tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+
+
+def _design(
+    cutoff_hz: float, sampling_rate_hz: float, order: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Second-order sections and their unit-step steady state, once per (cut-off, rate, order).
+
+    The worker sees one or a few (cut-off, rate) pairs per bridge, so the cache stays small.
+    """
     key = (cutoff_hz, sampling_rate_hz, order)
     if key not in _SOS_CACHE:
-        _SOS_CACHE[key] = np.asarray(
+        sos = np.asarray(
             scipy.signal.butter(order, cutoff_hz, btype="low", fs=sampling_rate_hz, output="sos")
         )
+        _SOS_CACHE[key] = (sos, np.asarray(scipy.signal.sosfilt_zi(sos), dtype=np.float64))
     return _SOS_CACHE[key]

@@ -59,6 +59,14 @@ class Bridge(Base):
         ForeignKey("baselines.id", use_alter=True, ondelete="SET NULL"), nullable=True
     )
     created_at: Mapped[datetime] = mapped_column(UTCDateTime)
+    prefilter_cutoff_hz: Mapped[float | None] = mapped_column(
+        Float, nullable=True, doc="Zero-phase low-pass before the peak, Hz; NULL: none (the paper)."
+    )
+    prefilter_changed_at: Mapped[datetime | None] = mapped_column(
+        UTCDateTime,
+        nullable=True,
+        doc="Set when the cut-off changed while passages existed: DAFs mix cut-offs until a reprocess.",
+    )
 
     sensors: Mapped[list[Sensor]] = relationship(
         back_populates="bridge", order_by="Sensor.position", lazy="selectin"
@@ -67,6 +75,9 @@ class Bridge(Base):
     __table_args__ = (
         CheckConstraint("span_m > 0 AND width_m > 0 AND f1_hz > 0", name="positive_geometry"),
         CheckConstraint("window_s > 0 AND velocity_bin_m_s > 0", name="positive_binning"),
+        CheckConstraint(
+            "prefilter_cutoff_hz IS NULL OR prefilter_cutoff_hz > 0", name="positive_prefilter_cutoff"
+        ),
     )
 
 

@@ -60,6 +60,8 @@ def analyse_one(
     if passage.trace is None:
         raise ValueError("raw traces are missing")
     strain = decode_trace(passage.trace, passage.n_samples)
+    # f1 from the raw record: its tail fit has its own band, and it must not move with the
+    # DAF's pre-filter (the cut-off is applied inside analyse_passage, before the peak).
     f1 = passage_f1(strain, passage)
     result = analyse_passage(
         strain,
@@ -68,6 +70,7 @@ def analyse_one(
         speed_m_s=passage.speed_m_s,
         velocity_bin_width_m_s=passage.velocity_bin_m_s,
         axle_spacings_m=passage.axle_spacings_m,
+        prefilter_cutoff_hz=passage.prefilter_cutoff_hz,
     )
     id_of = layout.id_of_code
     sensor_ids = np.array([id_of[code] for code in passage.trace.sensor_codes], dtype=np.int64)

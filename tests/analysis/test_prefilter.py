@@ -56,3 +56,29 @@ def test_white_noise_variance_reduced_by_the_filter_bandwidth():
     f = np.linspace(0.0, FS / 2, 200001)
     expected = np.trapezoid(butterworth_gain(f[:-1], 20.0, FS) ** 2, f[:-1]) / (FS / 2)
     assert y.var() == pytest.approx(expected, rel=0.05)
+
+
+@pytest.mark.parametrize("shape", [(3000,), (15, 2000), (4, 3, 500)])
+@pytest.mark.parametrize("order", [3, 4])
+def test_equals_scipy_sosfiltfilt_bit_for_bit(shape, order):
+    """The cached-state implementation is scipy's sosfiltfilt, not an approximation of it."""
+    import scipy.signal
+
+    x = np.random.default_rng(1).standard_normal(shape).cumsum(axis=-1)
+    sos = scipy.signal.butter(order, 10.0, fs=FS, output="sos")
+    np.testing.assert_array_equal(
+        lowpass_zero_phase(x, FS, 10.0, order=order), scipy.signal.sosfiltfilt(sos, x, axis=-1)
+    )
+
+
+def test_shortest_filtered_record_is_scipys_limit():
+    import scipy.signal
+
+    from app.analysis.prefilter import min_samples_to_filter
+
+    n = min_samples_to_filter()
+    sos = scipy.signal.butter(4, 10.0, fs=FS, output="sos")
+    x = np.random.default_rng(2).standard_normal(n)
+    np.testing.assert_array_equal(lowpass_zero_phase(x, FS, 10.0), scipy.signal.sosfiltfilt(sos, x))
+    with pytest.raises(ValueError):
+        scipy.signal.sosfiltfilt(sos, x[:-1])  # one sample fewer: scipy refuses, we pass it through

@@ -109,6 +109,7 @@ class ClaimedPassage:
     span_m: float
     velocity_bin_m_s: float
     window_s: int
+    prefilter_cutoff_hz: float | None  # the bridge's, None: no pre-filter
     trace: PassageTrace | None  # None: the raw traces are missing
 
 
@@ -135,6 +136,7 @@ def _claimed(values: Mapping[Any, Any]) -> ClaimedPassage:
         span_m=values["span_m"],
         velocity_bin_m_s=values["velocity_bin_m_s"],
         window_s=values["window_s"],
+        prefilter_cutoff_hz=values["prefilter_cutoff_hz"],
         trace=trace,
     )
 
@@ -262,7 +264,13 @@ def _claim_statements(postgres: bool, by_bridge: bool, orphans_only: bool = Fals
         )
     )
     trace_columns = [c.label(f"trace_{c.key}") for c in _TRACE_COLUMNS]
-    bridge_columns = [Bridge.f1_hz, Bridge.span_m, Bridge.velocity_bin_m_s, Bridge.window_s]
+    bridge_columns = [
+        Bridge.f1_hz,
+        Bridge.span_m,
+        Bridge.velocity_bin_m_s,
+        Bridge.window_s,
+        Bridge.prefilter_cutoff_hz,
+    ]
     if postgres:
         claimed = claim.cte("claimed")
         load = (
