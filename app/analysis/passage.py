@@ -106,6 +106,11 @@ def analyse_passage(
             f"(one natural period at {f1_hz:g} Hz and {sampling_rate_hz:g} Hz sampling)"
         )
     if prefilter_cutoff_hz is not None:
+        if not sampling_rate_hz > 2.0 * prefilter_cutoff_hz:
+            raise ValueError(
+                f"{sampling_rate_hz:g} Hz sampling (Nyquist {sampling_rate_hz / 2:g} Hz) cannot honour "
+                f"the bridge's pre-filter cut-off of {prefilter_cutoff_hz:g} Hz"
+            )
         if strain.shape[1] < min_samples_to_filter():
             # lowpass_zero_phase would hand such a record back unfiltered; refuse it instead,
             # so that every DAF of a bridge with a cut-off comes from a filtered record.

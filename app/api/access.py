@@ -93,6 +93,7 @@ REQUIREMENTS: dict[tuple[str, str], Access] = {
     ("POST", "/v1/bridges"): Access.ADMIN,
     ("GET", "/v1/bridges"): Access.READ,
     ("GET", "/v1/bridges/{bridge_id}"): Access.READ,
+    ("PATCH", "/v1/bridges/{bridge_id}"): Access.ADMIN,
     ("POST", "/v1/bridges/{bridge_id}/passages"): Access.INGEST,
     ("POST", "/v1/bridges/{bridge_id}/passages/batch"): Access.INGEST,
     ("GET", "/v1/bridges/{bridge_id}/passages"): Access.PASSAGES,

@@ -1,4 +1,4 @@
-"""Routes for bridges: register one with its sensors, list them, show one."""
+"""Routes for bridges: register one with its sensors, list them, show one, change its settings."""
 
 from __future__ import annotations
 
@@ -8,11 +8,12 @@ from fastapi import APIRouter, Query
 from fastapi.responses import JSONResponse
 
 from app.api.access import PrincipalDep
-from app.api.deps import BridgeId, ReadSessionDep, SettingsDep, WriteSessionDep
-from app.api.schemas.bridges import BridgeCreate, BridgeRead, bridge_read
+from app.api.deps import BridgeId, ReadSessionDep, SensorCodeCacheDep, SettingsDep, WriteSessionDep
+from app.api.schemas.bridges import BridgeCreate, BridgeRead, BridgeUpdate, bridge_read
 from app.api.schemas.common import Page, decode_cursor, inline_json_schema, json_request_body, validate_object
 from app.api.schemas.json_body import JsonBody
 from app.api.urls import bridge_url
+from app.clock import utc_now
 from app.services import bridges as service
 
 router = APIRouter(prefix="/v1/bridges", tags=["bridges"])
@@ -58,4 +59,26 @@ def list_bridges(
 @router.get("/{bridge_id}", response_model=BridgeRead, responses={404: {}})
 def get_bridge(bridge_id: BridgeId, session: ReadSessionDep) -> BridgeRead:
     bridge = service.require_bridge(session, bridge_id)
+    return bridge_read(bridge, service.measured_f1(session, bridge))
+
+
+@router.patch(
+    "/{bridge_id}",
+    response_model=BridgeRead,
+    responses={404: {}, 415: {}, 422: {}},
+    openapi_extra=json_request_body(inline_json_schema(BridgeUpdate)),
+)
+def patch_bridge(
+    bridge_id: BridgeId, body: JsonBody, session: WriteSessionDep, cache: SensorCodeCacheDep
+) -> BridgeRead:
+    """Change the bridge's settings (today: ``prefilter_cutoff_hz``, null for none).
+
+    New passages are processed with the new cut-off at once. Passages already processed keep
+    the DAFs of the old one: the answer then has ``reprocess_required: true`` (also on GET), and
+    ``shm reprocess --bridge <id>`` rebuilds every DAF, baseline and DI from the raw traces with
+    the new cut-off, exactly as if the bridge had been registered with it.
+    """
+    request = validate_object(BridgeUpdate, body, "A bridge update")
+    bridge = service.update_bridge(session, bridge_id, request, request.model_fields_set, utc_now())
+    cache.forget(bridge_id)  # this process's ingestion sees the new cut-off at once
     return bridge_read(bridge, service.measured_f1(session, bridge))

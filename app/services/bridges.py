@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from datetime import datetime
 from typing import Any, Protocol
 
 from sqlalchemy.exc import IntegrityError
@@ -19,6 +20,14 @@ from app.errors import Conflict, ExistingResource, InvalidInput, NotFound, field
 #: Plausible first natural frequencies; a value outside is a typo (rad/s for Hz), not a bridge.
 MIN_F1_HZ = 0.1
 MAX_F1_HZ = 100.0
+
+#: The highest pre-filter cut-off taken, Hz: half the fastest sampling rate a passage may have
+#: (`app.api.schemas.passages.MAX_SAMPLING_RATE_HZ`, 100 kHz); a higher one no passage could honour.
+MAX_PREFILTER_CUTOFF_HZ = 50_000.0
+#: The cut-off the detection study recommends (docs/detection.md: 10 Hz, about 2.4 f1 on the
+#: paper's 4.24 Hz deck); not applied by default, so that a bridge keeps the paper's DAF unless
+#: its operator chooses the filter.
+RECOMMENDED_PREFILTER_CUTOFF_HZ = 10.0
 
 #: The measured f1 of a bridge: the robust aggregate (`app.analysis.f1.aggregate_f1`) of its
 #: latest passages that have one; reported once at least `F1_MEASURED_MIN_PASSAGES` do.
@@ -62,7 +71,30 @@ class BridgeRegistration(Protocol):
     @property
     def min_dynamic_increment(self) -> float | None: ...
     @property
+    def prefilter_cutoff_hz(self) -> float | None: ...
+    @property
     def sensors(self) -> Sequence[SensorPlacement]: ...
+
+
+def prefilter_errors(cutoff_hz: float | None, f1_hz: float) -> list[dict[str, Any]]:
+    """A field error for a cut-off at or below the bridge's f1.
+
+    Why: the DAF measures the dynamic response, which lives at f1 and above; a low-pass at or
+    under f1 removes it and drives every DAF towards 1. The study's cut-offs are 1.2 to 4.7 f1.
+    (The upper bound, the Nyquist frequency of the passages, is checked against their sampling
+    rates: at ingestion, and against the stored passages when the cut-off changes.)
+    """
+    if cutoff_hz is None or cutoff_hz > f1_hz:
+        return []
+    return [
+        field_error(
+            ["body", "prefilter_cutoff_hz"],
+            f"must be above the bridge's f1 ({f1_hz:g} Hz): a lower cut-off removes the dynamic "
+            f"response the DAF measures (recommended: {RECOMMENDED_PREFILTER_CUTOFF_HZ:g} Hz, "
+            "about 2.4 f1, docs/detection.md)",
+            "prefilter_below_f1",
+        )
+    ]
 
 
 def layout_errors(body: BridgeRegistration) -> list[dict[str, Any]]:
@@ -106,6 +138,7 @@ def is_same_registration(existing: Bridge, body: BridgeRegistration, settings: S
         "velocity_bin_m_s",
         "min_passages_per_bin",
         "min_dynamic_increment",
+        "prefilter_cutoff_hz",
     )
     sensors = [(s.code, s.x_m, s.y_m, s.group) for s in body.sensors]
     return (
@@ -123,6 +156,9 @@ def create_bridge(session: Session, body: BridgeRegistration, settings: Settings
     errors = layout_errors(body)
     if errors:
         raise InvalidInput(f"{len(errors)} sensor(s) failed validation; see 'errors'.", errors=errors)
+    errors = prefilter_errors(body.prefilter_cutoff_hz, body.f1_hz)
+    if errors:
+        raise InvalidInput("The pre-filter cut-off failed validation; see 'errors'.", errors=errors)
     existing = repo.get_bridge_by_name(session, body.name)
     if existing is not None:
         if is_same_registration(existing, body, settings):
@@ -164,6 +200,7 @@ def _new_bridge(body: BridgeRegistration, settings: Settings) -> Bridge:
             if body.min_dynamic_increment is not None
             else settings.default_min_dynamic_increment
         ),
+        prefilter_cutoff_hz=body.prefilter_cutoff_hz,
         created_at=utc_now(),
     )
 
@@ -175,6 +212,53 @@ def _name_taken(existing: Bridge) -> Conflict:
         errors=[field_error(["body", "name"], "name already registered", "duplicate_name")],
         existing=ExistingResource("bridge", existing.id),
     )
+
+
+class BridgeSettingsUpdate(Protocol):
+    """The settings a PATCH of a bridge may change, each single field valid."""
+
+    @property
+    def prefilter_cutoff_hz(self) -> float | None: ...
+
+
+def update_bridge(
+    session: Session, bridge_id: int, changes: BridgeSettingsUpdate, fields_set: set[str], now: datetime
+) -> Bridge:
+    """Change the bridge's settings named in ``fields_set``; return the bridge.
+
+    ``prefilter_cutoff_hz`` (None: no filter) must be above f1, and every stored passage must be
+    sampled fast enough for it (else a 422 naming how many are not and the slowest rate: a
+    reprocess would reject them). A change while the bridge has passages marks its derived data
+    stale (``prefilter_changed_at``): passages already processed keep the DAFs of the old
+    cut-off until `shm reprocess` rebuilds them all with the new one, which clears the mark.
+    The bridge row is locked first, the writers' order.
+    """
+    bridge = repo.lock_bridge(session, bridge_id)
+    if bridge is None:
+        raise NotFound(f"No bridge with id {bridge_id}.")
+    if "prefilter_cutoff_hz" not in fields_set:
+        return bridge
+    cutoff_hz = changes.prefilter_cutoff_hz
+    errors = prefilter_errors(cutoff_hz, bridge.f1_hz)
+    if cutoff_hz is not None and not errors:
+        count, slowest = repo.passages_sampled_at_or_below(session, bridge_id, 2.0 * cutoff_hz)
+        if count:
+            errors.append(
+                field_error(
+                    ["body", "prefilter_cutoff_hz"],
+                    f"{count} stored passage(s) are sampled at {2 * cutoff_hz:g} Hz or slower (slowest "
+                    f"{slowest:g} Hz, Nyquist {(slowest or 0.0) / 2:g} Hz) and cannot honour it",
+                    "above_passage_nyquist",
+                )
+            )
+    if errors:
+        raise InvalidInput("The pre-filter cut-off failed validation; see 'errors'.", errors=errors)
+    if cutoff_hz != bridge.prefilter_cutoff_hz:
+        if repo.has_passages(session, bridge_id):
+            bridge.prefilter_changed_at = now
+        bridge.prefilter_cutoff_hz = cutoff_hz
+        session.flush()
+    return bridge
 
 
 def require_bridge(session: Session, bridge_id: int) -> Bridge:

@@ -82,10 +82,12 @@ def prepare_passage(
     max_samples_per_trace: int,
     now: datetime,
     f1_hz: float | None = None,
+    prefilter_cutoff_hz: float | None = None,
 ) -> PreparedPassage:
     """Check one passage against the bridge's sensor codes (in the bridge's order) and, with
-    its `f1_hz`, the shortest record the analysis takes; `InvalidInput` names every bad field."""
-    errors = cross_field_errors(body, registered, max_samples_per_trace, now, f1_hz)
+    its `f1_hz` and pre-filter cut-off, the shortest record and the lowest sampling rate the
+    analysis takes; `InvalidInput` names every bad field."""
+    errors = cross_field_errors(body, registered, max_samples_per_trace, now, f1_hz, prefilter_cutoff_hz)
     if errors:
         unknown = [e["loc"][-1] for e in errors if e["type"] == "unknown_sensor"]
         detail = f"{len(errors)} field(s) failed validation; see 'errors'."
@@ -167,11 +169,19 @@ def registered_codes(session: Session, bridge_id: int) -> list[str]:
 
 
 def bridge_f1_hz(session: Session, bridge_id: int) -> float | None:
+    return bridge_analysis_settings(session, bridge_id)[0]
+
+
+def bridge_analysis_settings(session: Session, bridge_id: int) -> tuple[float | None, float | None]:
+    """The bridge's (f1_hz, prefilter_cutoff_hz); (None, None) for an unknown bridge."""
     bridge = bridges_repo.get_bridge(session, bridge_id)
-    return None if bridge is None else float(bridge.f1_hz)
+    if bridge is None:
+        return None, None
+    return float(bridge.f1_hz), bridge.prefilter_cutoff_hz
 
 
-#: How long a cached f1 is trusted, s: `shm reprocess --f1-hz` (another process) changes it.
+#: How long a cached f1 and pre-filter cut-off are trusted, s: `shm reprocess --f1-hz` and a
+#: PATCH of the bridge (possibly in another process) change them.
 F1_CACHE_TTL_S = 60.0
 
 
@@ -183,15 +193,17 @@ class SensorCodeCache:
     cannot go stale through the API; should the bridge row vanish anyway, the passage insert
     fails on its foreign key, the entry is dropped and the client is told the bridge is gone.
     Any future endpoint that edits sensors must call `forget`. f1 (for the shortest record
-    taken) can change under `shm reprocess --f1-hz`, so it is re-read after `F1_CACHE_TTL_S`;
-    in between, the worker's own check still refuses a record shorter than the new span.
+    taken) can change under `shm reprocess --f1-hz`, and the pre-filter cut-off (for the lowest
+    sampling rate taken) under a PATCH of the bridge, so both are re-read after `F1_CACHE_TTL_S`;
+    in between, the worker's own checks still refuse a record shorter than the new span or
+    sampled too slowly for the new cut-off, with that reason.
     """
 
     def __init__(self, max_bridges: int = 10_000, f1_ttl_s: float = F1_CACHE_TTL_S) -> None:
         self.max_bridges = max_bridges
         self.f1_ttl_s = f1_ttl_s
         self._codes: dict[int, tuple[str, ...]] = {}
-        self._f1: dict[int, tuple[float | None, float]] = {}
+        self._f1: dict[int, tuple[tuple[float | None, float | None], float]] = {}
 
     def get(self, session: Session, bridge_id: int) -> tuple[str, ...]:
         codes = self._codes.get(bridge_id)
@@ -204,10 +216,14 @@ class SensorCodeCache:
         return codes
 
     def f1_hz(self, session: Session, bridge_id: int) -> float | None:
+        return self.analysis_settings(session, bridge_id)[0]
+
+    def analysis_settings(self, session: Session, bridge_id: int) -> tuple[float | None, float | None]:
+        """(f1_hz, prefilter_cutoff_hz) of the bridge, re-read after `f1_ttl_s`."""
         cached = self._f1.get(bridge_id)
         now = time.monotonic()
         if cached is None or now - cached[1] > self.f1_ttl_s:
-            cached = (bridge_f1_hz(session, bridge_id), now)
+            cached = (bridge_analysis_settings(session, bridge_id), now)
             self._f1[bridge_id] = cached
         return cached[0]
 
@@ -218,10 +234,11 @@ class SensorCodeCache:
 
 def _codes_for(
     session: Session, bridge_id: int, cache: SensorCodeCache | None
-) -> tuple[Sequence[str], float | None]:
+) -> tuple[Sequence[str], float | None, float | None]:
+    """Sensor codes, f1_hz and pre-filter cut-off of the bridge."""
     if cache is None:
-        return registered_codes(session, bridge_id), bridge_f1_hz(session, bridge_id)
-    return cache.get(session, bridge_id), cache.f1_hz(session, bridge_id)
+        return (registered_codes(session, bridge_id), *bridge_analysis_settings(session, bridge_id))
+    return (cache.get(session, bridge_id), *cache.analysis_settings(session, bridge_id))
 
 
 def ingest_passage(
@@ -232,9 +249,9 @@ def ingest_passage(
     cache: SensorCodeCache | None = None,
 ) -> IngestOutcome:
     """One passage: `NotFound`, `InvalidInput`, `Conflict`, else stored or replayed."""
-    codes, f1_hz = _codes_for(session, bridge_id, cache)
+    codes, f1_hz, cutoff_hz = _codes_for(session, bridge_id, cache)
     now = utc_now()
-    prepared = prepare_passage(body, codes, settings.max_samples_per_trace, now, f1_hz)
+    prepared = prepare_passage(body, codes, settings.max_samples_per_trace, now, f1_hz, cutoff_hz)
     try:
         return store_passage(session, bridge_id, prepared, now)
     except BridgeGone:
@@ -265,7 +282,7 @@ def ingest_batch(
     so that every result keeps its item's index); the result for each is its outcome or
     its error.
     """
-    codes, f1_hz = _codes_for(session, bridge_id, cache)
+    codes, f1_hz, cutoff_hz = _codes_for(session, bridge_id, cache)
     check_batch_size(len(items), settings.max_batch_items)
     now = utc_now()
     results: list[IngestOutcome | ProblemError] = []
@@ -274,7 +291,7 @@ def ingest_batch(
             results.append(item)
             continue
         try:
-            prepared = prepare_passage(item, codes, settings.max_samples_per_trace, now, f1_hz)
+            prepared = prepare_passage(item, codes, settings.max_samples_per_trace, now, f1_hz, cutoff_hz)
             with session.begin_nested():
                 results.append(store_passage(session, bridge_id, prepared, now))
         except ProblemError as exc:

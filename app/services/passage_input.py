@@ -16,6 +16,7 @@ from typing import Any, Protocol
 import numpy as np
 import orjson
 
+from app.analysis.prefilter import min_samples_to_filter
 from app.analysis.static_estimate import filter_span_samples
 from app.errors import MAX_REPORTED_ERRORS, field_error
 
@@ -104,16 +105,39 @@ def canonical_digest(body: PassageInput, sensor_codes: Sequence[str], strain_f64
     return digest.hexdigest()
 
 
-def min_samples_per_trace(sampling_rate_hz: float, f1_hz: float | None) -> int:
+def min_samples_per_trace(
+    sampling_rate_hz: float, f1_hz: float | None, prefilter_cutoff_hz: float | None = None
+) -> int:
     """The shortest trace the analysis takes: one filter span ``p * T1`` (and at least 2).
 
     The worker's moving average spans ``sampling_rate_hz / f1_hz`` samples rounded to the nearest
     odd count (`app.analysis.static_estimate.filter_span_samples`) and refuses a shorter record;
     refusing it here answers the vendor at once instead of after three processing attempts.
+    With a pre-filter, also the shortest record it filters (`min_samples_to_filter`).
     """
+    floor = MIN_SAMPLES_PER_TRACE if prefilter_cutoff_hz is None else min_samples_to_filter()
     if f1_hz is None:
-        return MIN_SAMPLES_PER_TRACE
-    return max(MIN_SAMPLES_PER_TRACE, filter_span_samples(sampling_rate_hz, f1_hz))
+        return floor
+    return max(floor, filter_span_samples(sampling_rate_hz, f1_hz))
+
+
+def prefilter_rate_error(sampling_rate_hz: float, prefilter_cutoff_hz: float | None) -> dict[str, Any] | None:
+    """A field error when the sampling rate cannot honour the bridge's pre-filter cut-off.
+
+    Why refuse at ingestion rather than store and skip the filter: the cut-off is applied to every
+    passage of the bridge so that baselines and windows are comparable; a passage that cannot be
+    filtered (its Nyquist frequency at or under the cut-off) would carry a DAF of another method
+    into them. Refusing names the reason to the vendor at once.
+    """
+    if prefilter_cutoff_hz is None or sampling_rate_hz > 2.0 * prefilter_cutoff_hz:
+        return None
+    return field_error(
+        ["body", "sampling_rate_hz"],
+        f"{sampling_rate_hz:g} Hz sampling (Nyquist {sampling_rate_hz / 2:g} Hz) cannot honour the "
+        f"bridge's pre-filter cut-off of {prefilter_cutoff_hz:g} Hz: sample faster than "
+        f"{2 * prefilter_cutoff_hz:g} Hz",
+        "below_prefilter_nyquist",
+    )
 
 
 def cross_field_errors(
@@ -122,11 +146,13 @@ def cross_field_errors(
     max_samples: int,
     now: datetime,
     f1_hz: float | None = None,
+    prefilter_cutoff_hz: float | None = None,
 ) -> list[dict[str, Any]]:
     """Errors that need more than one field or the bridge: spacings, time, sensors, lengths.
 
     With the bridge's `f1_hz`, a trace shorter than one filter span is an error naming the
-    minimum (`min_samples_per_trace`).
+    minimum (`min_samples_per_trace`); with its pre-filter cut-off, a sampling rate whose Nyquist
+    frequency is not above it (`prefilter_rate_error`).
     """
     errors: list[dict[str, Any]] = []
     n_axles = len(body.axle_weights_kn)
@@ -142,7 +168,10 @@ def cross_field_errors(
         errors.append(
             field_error(["body", "measured_at"], f"more than {MAX_FUTURE_S:.0f} s in the future", "in_future")
         )
-    min_samples = min_samples_per_trace(body.sampling_rate_hz, f1_hz)
+    rate_error = prefilter_rate_error(body.sampling_rate_hz, prefilter_cutoff_hz)
+    if rate_error is not None:
+        errors.append(rate_error)
+    min_samples = min_samples_per_trace(body.sampling_rate_hz, f1_hz, prefilter_cutoff_hz)
     errors.extend(trace_errors(body.strain_microstrain, registered_codes, max_samples, min_samples, f1_hz))
     return errors
 

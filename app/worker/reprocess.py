@@ -1,6 +1,7 @@
 """Re-processing: rebuild every derived row of a bridge from its raw traces.
 
-Used when the bridge's first frequency changes (the filter span depends on it), or
+Used when the bridge's first frequency or its pre-filter cut-off changes (the filter span and
+the filtered record depend on them), or
 to check that the stored numbers are what the raw data says. Safe while other
 workers run and vendors push: the reset locks the bridge row exclusively (workers
 wait at their share lock), passages are re-queued and processed by whichever
@@ -76,6 +77,10 @@ def _reset(session: Session, bridge_id: int, f1_hz: float | None) -> tuple[dict,
         if not (math.isfinite(f1_hz) and 0.1 <= f1_hz <= 100):
             raise InvalidInput("f1_hz must be between 0.1 and 100 Hz.")
         bridge.f1_hz = f1_hz
+    # Every passage is re-queued below and will be processed with the bridge's current
+    # pre-filter cut-off (read at claim), so the derived data no longer mix cut-offs; a PATCH
+    # of the cut-off from now on marks it again.
+    bridge.prefilter_changed_at = None
     before = stored_di(session, bridge_id)
     return before, reset_bridge(session, bridge_id)
 

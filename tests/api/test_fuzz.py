@@ -44,6 +44,8 @@ EXCLUDED: dict[str, dict[Any, str]] = {
     "POST /v1/bridges/{bridge_id}/passages/batch": {openapi_checks.positive_data_acceptance: _CROSS_FIELD},
     # Sensors must lie on the deck (x_m <= span_m, y_m <= width_m), codes be unique.
     "POST /v1/bridges": {openapi_checks.positive_data_acceptance: _CROSS_FIELD},
+    # The pre-filter cut-off must be above the bridge's f1 and under the stored passages' Nyquist.
+    "PATCH /v1/bridges/{bridge_id}": {openapi_checks.positive_data_acceptance: _CROSS_FIELD},
     # start < end, and the period must hold processed passages.
     "POST /v1/bridges/{bridge_id}/baselines": {openapi_checks.positive_data_acceptance: _CROSS_FIELD},
     # endpoint_ids must name the bridge's endpoints; sensor_group goes with group_di_percent

@@ -14,7 +14,9 @@ from app.services.bridges import (
     F1_MEASURED_PASSAGES,
     F1_MISMATCH_FRACTION,
     MAX_F1_HZ,
+    MAX_PREFILTER_CUTOFF_HZ,
     MIN_F1_HZ,
+    RECOMMENDED_PREFILTER_CUTOFF_HZ,
     MeasuredF1,
 )
 
@@ -40,6 +42,20 @@ class SensorIn(RequestModel):
     group: Code = Field(description='Section the gauge belongs to, e.g. "A", "B", "C".')
 
 
+PrefilterCutoff = Annotated[
+    float,
+    Field(
+        gt=0.0,
+        le=MAX_PREFILTER_CUTOFF_HZ,
+        description="Cut-off of the zero-phase low-pass (4th-order Butterworth, forward and backward) "
+        "applied to every passage before the static estimate and the peak, Hz; null: none (the "
+        "paper's DAF). Above f1, and under the Nyquist frequency of every passage's sampling rate "
+        "(a passage sampled at 2 x cut-off or slower is refused with 422). Recommended: "
+        f"{RECOMMENDED_PREFILTER_CUTOFF_HZ:g} Hz (about 2.4 f1 on the paper's deck; docs/detection.md).",
+    ),
+]
+
+
 class BridgeCreate(RequestModel):
     """Body of ``POST /v1/bridges``. Positions are checked against the deck by the service."""
 
@@ -55,7 +71,14 @@ class BridgeCreate(RequestModel):
     min_dynamic_increment: Annotated[float, Field(gt=0.0, le=10.0)] | None = Field(
         default=None, description="Default: SHM_DEFAULT_MIN_DYNAMIC_INCREMENT."
     )
+    prefilter_cutoff_hz: PrefilterCutoff | None = None
     sensors: Annotated[list[SensorIn], Field(min_length=1, max_length=MAX_SENSORS)]
+
+
+class BridgeUpdate(RequestModel):
+    """Body of ``PATCH /v1/bridges/{id}``: the settings that may change after registration."""
+
+    prefilter_cutoff_hz: PrefilterCutoff | None = None
 
 
 class SensorRead(BaseModel):
@@ -87,6 +110,17 @@ class BridgeRead(BaseModel):
     min_dynamic_increment: float
     active_baseline_id: int | None
     created_at: datetime
+    prefilter_cutoff_hz: float | None = Field(
+        description="Zero-phase low-pass cut-off applied before the peak, Hz; null: none."
+    )
+    reprocess_required: bool = Field(
+        description="True when the pre-filter changed while the bridge had passages: the stored "
+        "DAFs, baselines and DI mix cut-offs until `shm reprocess --bridge <id>` rebuilds them "
+        "from the raw traces with the current one (exactly), which clears it."
+    )
+    prefilter_changed_at: datetime | None = Field(
+        description="When the pre-filter last changed with passages stored; null once reprocessed."
+    )
     sensors: list[SensorRead]
     measured_f1: MeasuredF1Read | None = Field(
         default=None,
@@ -113,6 +147,9 @@ def bridge_read(bridge: Bridge, measured: MeasuredF1 | None = None) -> BridgeRea
         min_dynamic_increment=bridge.min_dynamic_increment,
         active_baseline_id=bridge.active_baseline_id,
         created_at=bridge.created_at,
+        prefilter_cutoff_hz=bridge.prefilter_cutoff_hz,
+        reprocess_required=bridge.prefilter_changed_at is not None,
+        prefilter_changed_at=bridge.prefilter_changed_at,
         sensors=[SensorRead(code=s.code, x_m=s.x_m, y_m=s.y_m, group=s.sensor_group) for s in bridge.sensors],
         measured_f1=None
         if measured is None

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.db.models import Bridge, Passage, Sensor
@@ -48,3 +48,29 @@ def recent_passage_f1(session: Session, bridge_id: int, limit: int) -> list[tupl
         .limit(limit)
     )
     return [(float(f), float(se)) for f, se in rows if f is not None and se is not None]
+
+
+def lock_bridge(session: Session, bridge_id: int) -> Bridge | None:
+    """The bridge row, locked for update (the writers' order: bridge row first; SQLite writers
+    already hold the database lock)."""
+    return session.scalars(select(Bridge).where(Bridge.id == bridge_id).with_for_update()).one_or_none()
+
+
+def passages_sampled_at_or_below(
+    session: Session, bridge_id: int, rate_hz: float
+) -> tuple[int, float | None]:
+    """How many of the bridge's stored passages are sampled at ``rate_hz`` or slower, and the
+    slowest rate among them, Hz (None when there are none).
+
+    One aggregate over the bridge's passages, run only when its pre-filter changes.
+    """
+    count, lowest = session.execute(
+        select(func.count(), func.min(Passage.sampling_rate_hz)).where(
+            Passage.bridge_id == bridge_id, Passage.sampling_rate_hz <= rate_hz
+        )
+    ).one()
+    return int(count), None if lowest is None else float(lowest)
+
+
+def has_passages(session: Session, bridge_id: int) -> bool:
+    return session.scalar(select(Passage.id).where(Passage.bridge_id == bridge_id).limit(1)) is not None
