@@ -76,6 +76,12 @@ def _reset(session: Session, bridge_id: int, f1_hz: float | None) -> tuple[dict,
     if f1_hz is not None:
         if not (math.isfinite(f1_hz) and 0.1 <= f1_hz <= 100):
             raise InvalidInput("f1_hz must be between 0.1 and 100 Hz.")
+        if bridge.prefilter_cutoff_hz is not None and f1_hz >= bridge.prefilter_cutoff_hz:
+            # The same rule as registration: a low-pass at or under f1 removes the dynamic part.
+            raise InvalidInput(
+                f"f1_hz must stay under the bridge's pre-filter cut-off of {bridge.prefilter_cutoff_hz:g} Hz; "
+                "change the cut-off first (PATCH /v1/bridges/{id})."
+            )
         bridge.f1_hz = f1_hz
     # Every passage is re-queued below and will be processed with the bridge's current
     # pre-filter cut-off (read at claim), so the derived data no longer mix cut-offs; a PATCH

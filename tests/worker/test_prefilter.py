@@ -215,3 +215,16 @@ def test_a_cutoff_is_refused_at_or_below_f1_or_above_a_stored_passages_nyquist(
     with unit_of_work(factory) as session:
         bridge = update_bridge(session, bridge_id, _Cutoff(99.0), {"prefilter_cutoff_hz"}, now)
         assert bridge.prefilter_cutoff_hz == 99.0 and bridge.prefilter_changed_at is not None
+
+
+def test_reprocess_refuses_an_f1_at_or_above_the_cutoff(
+    factory: sessionmaker[Session], database_url: str
+) -> None:
+    with unit_of_work(factory) as session:
+        bridge_id = make_bridge(session, prefilter_cutoff_hz=CUTOFF_HZ).id
+    with pytest.raises(InvalidInput, match="pre-filter cut-off"):
+        reprocess_bridge(
+            factory, Settings(database_url=database_url), bridge_id, f1_hz=CUTOFF_HZ, progress=False
+        )
+    with unit_of_work(factory, read_only=True) as session:
+        assert session.get(Bridge, bridge_id).f1_hz == F1_HZ  # type: ignore[union-attr]
