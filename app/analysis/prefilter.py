@@ -137,9 +137,10 @@ def _sosfiltfilt(
     """``scipy.signal.sosfiltfilt(sos, x, axis=-1)``, bit for bit, with the initial state cached.
 
     Why not scipy's: it rebuilds ``sosfilt_zi(sos)`` (a linear solve per section) and
-    re-validates its arguments on every call, which was 30 % of its 0.53 ms per passage of
-    15 x 2,000 samples; the same steps with ``zi`` computed once per design take 0.38 ms, all of
-    it in the two ``sosfilt`` passes (a test checks the output equals scipy's exactly).
+    re-validates its arguments on every call; with ``zi`` computed once per design the same
+    steps cost 0.45 instead of 0.59 ms CPU per 15 x 2,000 record, nearly all of it the two
+    ``sosfilt`` passes (0.18 ms each; `bench/bench_prefilter.py`, load 6.6-7.6 on 2 cores).
+    A test checks that the output equals scipy's exactly.
     Steps as scipy's: odd extension by ``edge`` samples, forward pass started from the
     steady state of the first sample, backward pass likewise, extension cut off.
     """
