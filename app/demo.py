@@ -264,12 +264,15 @@ class Story:
                 self.crack_windows += 1
             line = WindowLine(start, end, w["n_passages"], w["di_percent"], w["coverage"], phase)
             line.score = w.get("damage_score")
-            line.threshold, line.state = self._rule_state(client, bridge_id)
+            line.threshold, line.state = self._rule_state(client, bridge_id, w.get("damage_score_threshold"))
             self.say(line.text())  # the receiver prints each webhook it gets, signature checked
             self.printed_until = end
 
-    def _rule_state(self, client: httpx.Client, bridge_id: int) -> tuple[str | None, str | None]:
-        """The demo rule's threshold (with its indicator) and state, once the rule exists."""
+    def _rule_state(
+        self, client: httpx.Client, bridge_id: int, calibrated_threshold: float | None
+    ) -> tuple[str | None, str | None]:
+        """The demo rule's threshold (with its indicator) and state, once the rule exists;
+        an ``auto`` threshold shows the calibrated value it stands for."""
         if self.alerting is None:
             return None, None
         rules = client.get(f"/v1/bridges/{bridge_id}/alert-rules").json().get("items", [])
@@ -277,7 +280,11 @@ class Story:
             return None, None
         rule = rules[0]
         unit = " %" if rule["indicator"] != "damage_score" else ""
-        return f"{rule['threshold']}{unit} ({rule['indicator']})", rule["state"]
+        threshold = rule["threshold"]
+        if threshold == "auto":
+            value = "—" if calibrated_threshold is None else f"{calibrated_threshold:.2f}"
+            return f"{value} (auto, {rule['indicator']})", rule["state"]
+        return f"{threshold}{unit} ({rule['indicator']})", rule["state"]
 
     def _wait(self, client: httpx.Client, bridge_id: int, until: Callable[[], bool]) -> None:
         while not self.stop.is_set() and not until():

@@ -75,7 +75,7 @@ class DemoReceiver:
         self.print_fn(
             f"[webhook] {data.get('bridge', {}).get('name')}: rule {data.get('rule', {}).get('name')!r} "
             f"{data.get('previous_state')} -> {str(data.get('state')).upper()}  "
-            f"value {data.get('value')} vs threshold {data.get('threshold')}  "
+            f"value {_number(data.get('value'))} vs threshold {_number(data.get('threshold'))}  "
             f"window {window.get('start')}  (signature ok, id {msg_id})"
         )
         return 204
@@ -142,3 +142,8 @@ def setup_demo_alerting(
             f"-> webhook {receiver.url}, state {created['state']}"
         )
     return receiver
+
+
+def _number(value: object) -> str:
+    # A console line, not the payload: 3 significant digits say what the operator needs.
+    return f"{value:.3g}" if isinstance(value, float) else str(value)
