@@ -31,7 +31,11 @@ def make_bridge(session: Session, name: str = "Synthetic bridge", **overrides: o
         "min_dynamic_increment": 0.01,
     }
     fields.update(overrides)
-    bridge = Bridge(name=name, created_at=datetime.now(UTC), **fields)
+    now = datetime.now(UTC)
+    fields.setdefault("f1_since", None if fields["f1_hz"] is None else now)
+    if fields["f1_hz"] is None:
+        fields.setdefault("f1_source", "estimating")
+    bridge = Bridge(name=name, created_at=now, **fields)
     bridge.sensors = [
         Sensor(code=s["code"], position=i, x_m=s["x_m"], y_m=s["y_m"], sensor_group=s["group"])
         for i, s in enumerate(body["sensors"])

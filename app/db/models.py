@@ -37,10 +37,31 @@ class PassageStatus(StrEnum):
     PROCESSING = "processing"
     PROCESSED = "processed"
     REJECTED = "rejected"
+    # Its f1 is measured, its DAF waits for the bridge's own f1 estimate to be stable (a bridge
+    # registered without f1_hz); re-queued, and then processed in full, once it is.
+    AWAITING_F1 = "awaiting_f1"
 
 
 PASSAGE_STATUSES = tuple(PassageStatus)
+#: In the worker's hands (queued or claimed): what `shm reprocess` waits for.
 UNFINISHED_STATUSES = (PassageStatus.QUEUED, PassageStatus.PROCESSING)
+#: Without a DAF yet, but going to get one: what a baseline over their period must wait for.
+DAF_PENDING_STATUSES = (*UNFINISHED_STATUSES, PassageStatus.AWAITING_F1)
+
+
+class F1Source(StrEnum):
+    """Where the f1 that sets a bridge's MAF span comes from."""
+
+    REGISTERED = "registered"  # sent with the registration (or set by `shm reprocess --f1-hz`)
+    ESTIMATED = "estimated"  # measured from the bridge's first passages' free-vibration tails
+    ESTIMATING = "estimating"  # registered without f1_hz, estimate not yet stable: no f1 in use
+
+
+F1_SOURCE_CHECK = (
+    f"(f1_source = '{F1Source.ESTIMATING}' AND f1_hz IS NULL AND f1_since IS NULL)"
+    f" OR (f1_source IN ('{F1Source.REGISTERED}', '{F1Source.ESTIMATED}')"
+    " AND f1_hz IS NOT NULL AND f1_since IS NOT NULL)"
+)
 
 
 class Bridge(Base):
@@ -50,7 +71,17 @@ class Bridge(Base):
     name: Mapped[str] = mapped_column(String(200), unique=True)
     span_m: Mapped[float] = mapped_column(Float)
     width_m: Mapped[float] = mapped_column(Float)
-    f1_hz: Mapped[float] = mapped_column(Float)
+    # The f1 the MAF span uses (null while it is being estimated, see `f1_source`).
+    f1_hz: Mapped[float | None] = mapped_column(Float, nullable=True)
+    f1_source: Mapped[str] = mapped_column(
+        String(16), default=F1Source.REGISTERED, server_default=F1Source.REGISTERED.value
+    )
+    f1_since: Mapped[datetime | None] = mapped_column(
+        UTCDateTime, nullable=True, doc="When the f1 in use was set; null while estimating."
+    )
+    # The estimate that was fixed (f1_source 'estimated'): its standard error and passages.
+    f1_estimate_standard_error_hz: Mapped[float | None] = mapped_column(Float, nullable=True)
+    f1_estimate_count: Mapped[int | None] = mapped_column(Integer, nullable=True)
     window_s: Mapped[int] = mapped_column(Integer)
     velocity_bin_m_s: Mapped[float] = mapped_column(Float)
     min_passages_per_bin: Mapped[int] = mapped_column(Integer)
@@ -67,6 +98,8 @@ class Bridge(Base):
     __table_args__ = (
         CheckConstraint("span_m > 0 AND width_m > 0 AND f1_hz > 0", name="positive_geometry"),
         CheckConstraint("window_s > 0 AND velocity_bin_m_s > 0", name="positive_binning"),
+        # An f1 and its date exactly when one is in use (IS NULL spelt out: NULL passes a CHECK).
+        CheckConstraint(F1_SOURCE_CHECK, name="f1_source_consistent"),
     )
 
 

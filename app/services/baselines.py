@@ -171,7 +171,8 @@ def create_baseline(
     if waiting:
         raise Conflict(
             f"{waiting} passage(s) of the period are still waiting to be processed; "
-            "build the baseline once they are (the bridge's passages with status queued).",
+            "build the baseline once they are (the bridge's passages with status queued, processing "
+            "or awaiting_f1).",
             retry_after_s=UNSETTLED_RETRY_AFTER_S,
             unprocessed=waiting,
         )

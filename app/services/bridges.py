@@ -4,29 +4,54 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from datetime import datetime
 from typing import Any, Protocol
 
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from app.analysis.f1 import aggregate_f1
+from app.analysis.f1_bridge import (
+    F1_ESTIMATE_MAX_RELATIVE_SE,
+    F1_ESTIMATE_MIN_PASSAGES,
+    F1_MEASURED_MIN_PASSAGES,
+    F1_MEASURED_PASSAGES,
+    F1_MISMATCH_FRACTION,
+    MeasuredF1,
+    measured_against,
+    startup_estimate,
+)
 from app.clock import utc_now
 from app.config import Settings
-from app.db.models import Bridge, Sensor
+from app.db.models import Bridge, F1Source, Sensor
 from app.db.repositories import bridges as repo
 from app.errors import Conflict, ExistingResource, InvalidInput, NotFound, field_error
+
+__all__ = [
+    "F1_ESTIMATE_MAX_RELATIVE_SE",
+    "F1_ESTIMATE_MIN_PASSAGES",
+    "F1_MEASURED_MIN_PASSAGES",
+    "F1_MEASURED_PASSAGES",
+    "F1_MISMATCH_FRACTION",
+    "MAX_F1_HZ",
+    "MIN_F1_HZ",
+    "F1Estimation",
+    "MeasuredF1",
+    "create_bridge",
+    "f1_estimation",
+    "list_bridges",
+    "measured_f1",
+    "require_bridge",
+    "settle_f1_estimate",
+]
 
 #: Plausible first natural frequencies; a value outside is a typo (rad/s for Hz), not a bridge.
 MIN_F1_HZ = 0.1
 MAX_F1_HZ = 100.0
 
-#: The measured f1 of a bridge: the robust aggregate (`app.analysis.f1.aggregate_f1`) of its
-#: latest passages that have one; reported once at least `F1_MEASURED_MIN_PASSAGES` do.
-F1_MEASURED_PASSAGES = 50
-F1_MEASURED_MIN_PASSAGES = 10
-#: A registered f1 further than this from the measured one (relative) is reported: the MAF's
-#: span is set from the registered f1, so a wrong one biases every DAF.
-F1_MISMATCH_FRACTION = 0.02
+# A bridge's f1 from its passages (`app.analysis.f1_bridge`): registered without f1_hz, it
+# estimates f1 from its first passages (at least F1_ESTIMATE_MIN_PASSAGES with an f1, relative
+# standard error at most F1_ESTIMATE_MAX_RELATIVE_SE) before any DAF is computed; with one, the
+# latest F1_MEASURED_PASSAGES are compared with it (a mismatch beyond F1_MISMATCH_FRACTION).
 
 
 class SensorPlacement(Protocol):
@@ -52,7 +77,7 @@ class BridgeRegistration(Protocol):
     @property
     def width_m(self) -> float: ...
     @property
-    def f1_hz(self) -> float: ...
+    def f1_hz(self) -> float | None: ...  # None: estimate it from the first passages
     @property
     def window_s(self) -> int: ...
     @property
@@ -101,7 +126,6 @@ def is_same_registration(existing: Bridge, body: BridgeRegistration, settings: S
     fields = (
         "span_m",
         "width_m",
-        "f1_hz",
         "window_s",
         "velocity_bin_m_s",
         "min_passages_per_bin",
@@ -110,6 +134,9 @@ def is_same_registration(existing: Bridge, body: BridgeRegistration, settings: S
     sensors = [(s.code, s.x_m, s.y_m, s.group) for s in body.sensors]
     return (
         all(getattr(existing, f) == getattr(wanted, f) for f in fields)
+        # The f1 as registered: a bridge registered without one and since estimated is still
+        # the same registration, one whose f1 was set later (`shm reprocess --f1-hz`) is not.
+        and registered_f1_hz(existing) == body.f1_hz
         and [(s.code, s.x_m, s.y_m, s.sensor_group) for s in existing.sensors] == sensors
     )
 
@@ -146,12 +173,21 @@ def create_bridge(session: Session, body: BridgeRegistration, settings: Settings
         raise _name_taken(existing) from None
 
 
+def registered_f1_hz(bridge: Bridge) -> float | None:
+    """The f1 the bridge was given (None when it was registered without one and estimates it)."""
+    return bridge.f1_hz if bridge.f1_source == F1Source.REGISTERED else None
+
+
 def _new_bridge(body: BridgeRegistration, settings: Settings) -> Bridge:
+    now = utc_now()
+    registered = body.f1_hz is not None
     return Bridge(
         name=body.name,
         span_m=body.span_m,
         width_m=body.width_m,
         f1_hz=body.f1_hz,
+        f1_source=F1Source.REGISTERED if registered else F1Source.ESTIMATING,
+        f1_since=now if registered else None,
         window_s=body.window_s,
         velocity_bin_m_s=body.velocity_bin_m_s,
         min_passages_per_bin=(
@@ -164,7 +200,7 @@ def _new_bridge(body: BridgeRegistration, settings: Settings) -> Bridge:
             if body.min_dynamic_increment is not None
             else settings.default_min_dynamic_increment
         ),
-        created_at=utc_now(),
+        created_at=now,
     )
 
 
@@ -191,36 +227,64 @@ def list_bridges(
     return repo.list_bridges(session, after_id=after_id, limit=limit, only_ids=only_ids)
 
 
-@dataclass(frozen=True)
-class MeasuredF1:
-    """A bridge's f1 as its latest passages measure it, beside the registered one."""
-
-    f1_hz: float
-    standard_error_hz: float
-    count: int  # estimates retained by the aggregate
-    n_passages: int  # latest passages with an f1 looked at (at most F1_MEASURED_PASSAGES)
-    difference_percent: float  # (measured - registered) / registered, percent
-    mismatch: bool  # |difference| above F1_MISMATCH_FRACTION
-
-
 def measured_f1(session: Session, bridge: Bridge) -> MeasuredF1 | None:
-    """The f1 measured over the bridge's latest passages; None while too few have one.
+    """The f1 measured over the bridge's latest passages, against the one in use.
 
-    Read-side only: the registered f1 stays the one the MAF uses (no automatic switch).
+    None while too few passages have one, and while the bridge is still estimating its f1
+    (`f1_estimation` reports that). Read-side only: it never changes the f1 in use.
     """
-    recent = repo.recent_passage_f1(session, bridge.id, F1_MEASURED_PASSAGES)
-    if len(recent) < F1_MEASURED_MIN_PASSAGES:
+    if bridge.f1_hz is None:
         return None
-    values, errors = zip(*recent, strict=True)
-    aggregate = aggregate_f1(list(values), list(errors))
-    if aggregate.f1_hz is None or aggregate.standard_error_hz is None:
+    return measured_against(repo.recent_passage_f1(session, bridge.id, F1_MEASURED_PASSAGES), bridge.f1_hz)
+
+
+@dataclass(frozen=True)
+class F1Estimation:
+    """A bridge's start-up f1 estimate: in progress, or the one fixed (``f1_source`` estimated)."""
+
+    f1_hz: float | None  # the aggregate so far, or the fixed estimate
+    standard_error_hz: float | None
+    count: int  # passages with an f1 so far (estimating), or those the fixed estimate used
+    passages_awaiting: int  # passages held for it (their DAF waits); 0 once fixed
+    stable: bool
+
+
+def f1_estimation(session: Session, bridge: Bridge) -> F1Estimation | None:
+    """The start-up estimate of a bridge registered without f1_hz; None for a registered f1."""
+    if bridge.f1_source == F1Source.ESTIMATED:
+        return F1Estimation(
+            bridge.f1_hz, bridge.f1_estimate_standard_error_hz, bridge.f1_estimate_count or 0, 0, True
+        )
+    if bridge.f1_source != F1Source.ESTIMATING:
         return None
-    difference = (aggregate.f1_hz - bridge.f1_hz) / bridge.f1_hz
-    return MeasuredF1(
-        f1_hz=aggregate.f1_hz,
-        standard_error_hz=aggregate.standard_error_hz,
-        count=aggregate.count,
-        n_passages=len(recent),
-        difference_percent=100.0 * difference,
-        mismatch=abs(difference) > F1_MISMATCH_FRACTION,
-    )
+    estimates, awaiting = repo.awaiting_f1_estimates(session, bridge.id)
+    current = startup_estimate(estimates)
+    return F1Estimation(current.f1_hz, current.standard_error_hz, current.n_estimates, awaiting, False)
+
+
+def settle_f1_estimate(
+    session: Session, bridge_id: int, now: datetime, *, f1_in_use_hz: float | None = None
+) -> bool:
+    """Fix a bridge's f1 from its held passages once the estimate is stable; return whether it did.
+
+    Run by the worker's write, holding the bridge row exclusively (see
+    `app.db.repositories.windows.share_bridges`), after storing its batch. When the estimate is
+    stable the bridge takes it (``f1_source`` estimated, since `now`) and every passage held for
+    it, or claimed meanwhile by a worker that saw no f1, goes back to the queue to be processed
+    in full with that f1: none is lost, and every DAF uses the one f1.
+
+    `f1_in_use_hz` is the bridge's f1 as read under that lock. It is None whenever passages
+    were held, since fixing an f1 (here, or `shm reprocess --f1-hz`) clears the claims of the
+    passages analysed without one; should one be held anyway, it is queued again rather than
+    left waiting for an estimate that will not come.
+    """
+    if f1_in_use_hz is not None:
+        repo.requeue_for_f1(session, bridge_id)
+        return False
+    estimates, _ = repo.awaiting_f1_estimates(session, bridge_id)
+    estimate = startup_estimate(estimates)
+    if not estimate.stable or estimate.f1_hz is None or estimate.standard_error_hz is None:
+        return False
+    repo.fix_estimated_f1(session, bridge_id, estimate.f1_hz, estimate.standard_error_hz, estimate.count, now)
+    repo.requeue_for_f1(session, bridge_id)
+    return True

@@ -249,7 +249,12 @@ def passage_page(session: Session, passage_id: int) -> PassagePage:
     view = get_passage(session, passage_id)
     passage = view.passage
     bridge = require_bridge(session, passage.bridge_id)
-    span = passage.filter_span_samples or filter_span_samples(passage.sampling_rate_hz, bridge.f1_hz)
+    # A bridge still estimating its f1 has none in use: draw the static estimate with the
+    # passage's own measured f1, or none at all (a one-sample span is the record itself).
+    reference_f1_hz = bridge.f1_hz if bridge.f1_hz is not None else passage.f1_hz
+    span = passage.filter_span_samples or (
+        filter_span_samples(passage.sampling_rate_hz, reference_f1_hz) if reference_f1_hz else 1
+    )
     group_of = {s.code: s.sensor_group for s in bridge.sensors}
     trace = repo.get_trace(session, passage_id)
     traces: list[SensorTrace] = []

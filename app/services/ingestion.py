@@ -167,8 +167,11 @@ def registered_codes(session: Session, bridge_id: int) -> list[str]:
 
 
 def bridge_f1_hz(session: Session, bridge_id: int) -> float | None:
+    """The bridge's f1 in use; None for an unknown bridge or one still estimating its f1 (then
+    only the two-sample minimum applies: a record too short for the f1 found later fails at the
+    worker, after its attempts, with that reason)."""
     bridge = bridges_repo.get_bridge(session, bridge_id)
-    return None if bridge is None else float(bridge.f1_hz)
+    return None if bridge is None or bridge.f1_hz is None else float(bridge.f1_hz)
 
 
 #: How long a cached f1 is trusted, s: `shm reprocess --f1-hz` (another process) changes it.

@@ -20,6 +20,7 @@ import numpy as np
 from sqlalchemy.orm import Session
 
 from app.analysis.f1_window import f1_sums
+from app.db.models import PassageStatus
 from app.db.repositories.dafs import insert_dafs
 from app.db.repositories.queue import PassageResult, finish_passages, load_sensors, release_failed
 from app.db.repositories.windows import (
@@ -30,6 +31,7 @@ from app.db.repositories.windows import (
     share_bridges,
     upsert_windows,
 )
+from app.services.bridges import settle_f1_estimate
 from app.services.damage_index import BinsCache, SensorLayout, refresh_for_state
 
 
@@ -58,6 +60,25 @@ class AnalysedPassage:
     f1_quality_db: float | None = None
     f1_reason: str | None = None
     temperature_c: float | None = None
+
+
+@dataclass(frozen=True)
+class HeldPassage:
+    """A passage of a bridge still estimating its f1 (registered without one): its f1 only.
+
+    Stored ``awaiting_f1``: no DAF, no window, until the bridge's estimate is stable and the
+    passage is processed in full (`app.services.bridges.settle_f1_estimate`).
+    """
+
+    passage_id: int
+    bridge_id: int
+    f1_hz: float | None
+    f1_standard_error_hz: float | None
+    f1_quality_db: float | None
+    f1_reason: str | None
+
+
+Result = AnalysedPassage | HeldPassage
 
 
 @dataclass(frozen=True)
@@ -154,47 +175,65 @@ def window_f1_sums(results: Sequence[AnalysedPassage]) -> WindowF1Sums:
     return columns
 
 
+def _passage_result(r: Result) -> PassageResult:
+    if isinstance(r, HeldPassage):
+        return PassageResult(
+            r.passage_id,
+            None,
+            None,
+            None,
+            None,
+            r.f1_hz,
+            r.f1_standard_error_hz,
+            r.f1_quality_db,
+            r.f1_reason,
+            PassageStatus.AWAITING_F1.value,
+        )
+    return PassageResult(
+        r.passage_id,
+        r.velocity_bin,
+        r.vehicle_class,
+        r.window_start,
+        r.filter_span_samples,
+        r.f1_hz,
+        r.f1_standard_error_hz,
+        r.f1_quality_db,
+        r.f1_reason,
+    )
+
+
 def _record_results(
     session: Session,
-    results: Sequence[AnalysedPassage],
+    results: Sequence[Result],
     layouts: dict[int, SensorLayout],
     token: str,
     now: datetime,
     cache: WorkerCache,
 ) -> list[int]:
-    states = share_bridges(session, {r.bridge_id for r in results})
-    mine = finish_passages(
-        session,
-        [
-            PassageResult(
-                r.passage_id,
-                r.velocity_bin,
-                r.vehicle_class,
-                r.window_start,
-                r.filter_span_samples,
-                r.f1_hz,
-                r.f1_standard_error_hz,
-                r.f1_quality_db,
-                r.f1_reason,
-            )
-            for r in results
-        ],
-        token,
-        now,
-    )
-    results = [r for r in results if r.passage_id in mine]
-    if not results:
-        return []
+    # A batch that may fix a bridge's estimated f1 updates its row: lock exclusively then.
+    estimating = {r.bridge_id for r in results if isinstance(r, HeldPassage)}
+    states = share_bridges(session, {r.bridge_id for r in results}, exclusive=bool(estimating))
+    mine = finish_passages(session, [_passage_result(r) for r in results], token, now)
+    written = [r.passage_id for r in results if r.passage_id in mine]
+    # The estimate of a bridge that held passages may now be stable; if so, the passages held
+    # for it go back to the queue, to be processed in full with it.
+    for bridge_id in sorted(
+        {r.bridge_id for r in results if isinstance(r, HeldPassage) and r.passage_id in mine}
+    ):
+        settle_f1_estimate(session, bridge_id, now, f1_in_use_hz=states[bridge_id].f1_hz)
+    processed = [r for r in results if isinstance(r, AnalysedPassage) and r.passage_id in mine]
+    if not processed:
+        return written
     by_bridge: dict[int, list[AnalysedPassage]] = defaultdict(list)
-    for r in results:
+    for r in processed:
         by_bridge[r.bridge_id].append(r)
     # DAF rows first, all bridges in one statement: they take no lock another writer
     # waits for, so the window locks below are held for as short a time as possible.
     insert_dafs(
         session,
-        np.repeat([r.passage_id for r in results], [len(r.sensor_ids) for r in results]),
-        np.concatenate([r.sensor_ids for r in results]),
-        np.concatenate([r.dafs for r in results]),
+        np.repeat([r.passage_id for r in processed], [len(r.sensor_ids) for r in processed]),
+        np.concatenate([r.sensor_ids for r in processed]),
+        np.concatenate([r.dafs for r in processed]),
     )
     for bridge_id in sorted(by_bridge):
         rows = by_bridge[bridge_id]
@@ -207,12 +246,12 @@ def _record_results(
         refresh_for_state(
             session, states[bridge_id], layouts[bridge_id], [s for s, _ in windows], now, cache.bins
         )
-    return [r.passage_id for r in results]
+    return written
 
 
 def record_batch(
     session: Session,
-    analysed: Sequence[AnalysedPassage],
+    analysed: Sequence[Result],
     failures: Sequence[Failure],
     *,
     token: str,

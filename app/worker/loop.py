@@ -21,7 +21,7 @@ from app.config import Settings
 from app.db.engine import unit_of_work
 from app.db.repositories.queue import ClaimedPassage, claim_and_load, give_back_uncharged
 from app.services.damage_index import SensorLayout
-from app.services.processing import AnalysedPassage, Failure, WorkerCache, record_batch, sensor_layouts
+from app.services.processing import Failure, Result, WorkerCache, record_batch, sensor_layouts
 from app.worker.processing import analyse_claimed
 
 logger = logging.getLogger(__name__)
@@ -104,7 +104,7 @@ class Worker:
             # (from outside, a dead database and a dead worker look the same).
             logger.warning("could not give claims back; they lapse with their lease", extra={"n": len(ids)})
 
-    def _write(self, analysed: list[AnalysedPassage], failures: list[Failure]) -> int:
+    def _write(self, analysed: list[Result], failures: list[Failure]) -> int:
         try:
             with unit_of_work(self.factory) as session:
                 written = self._record(session, analysed, failures)
@@ -119,7 +119,7 @@ class Worker:
             logger.exception("batch write failed; retrying passage by passage")
         return self._write_one_by_one(analysed, failures)
 
-    def _write_one_by_one(self, analysed: list[AnalysedPassage], failures: list[Failure]) -> int:
+    def _write_one_by_one(self, analysed: list[Result], failures: list[Failure]) -> int:
         written = 0
         for result in analysed:
             try:
@@ -141,9 +141,7 @@ class Worker:
             self._record(session, [], failures)
         return written
 
-    def _record(
-        self, session: Session, analysed: list[AnalysedPassage], failures: list[Failure]
-    ) -> list[int]:
+    def _record(self, session: Session, analysed: list[Result], failures: list[Failure]) -> list[int]:
         return record_batch(
             session,
             analysed,

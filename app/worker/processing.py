@@ -19,7 +19,7 @@ from app.analysis.passage import analyse_passage
 from app.db.models import PassageTrace
 from app.db.repositories.queue import ClaimedPassage
 from app.services.damage_index import SensorLayout
-from app.services.processing import AnalysedPassage, Failure
+from app.services.processing import AnalysedPassage, Failure, HeldPassage, Result
 from app.services.windows import window_bounds
 
 logger = logging.getLogger(__name__)
@@ -54,13 +54,24 @@ def passage_f1(strain: np.ndarray, passage: ClaimedPassage) -> F1Estimate:
         return F1Estimate(None, None, None, None, None, None, 0, f"{REASON_FIT_FAILED}: {exc}")
 
 
-def analyse_one(
-    passage: ClaimedPassage, layout: SensorLayout, include_multiple_presence: bool
-) -> AnalysedPassage:
+def _f1_fields(f1: F1Estimate) -> dict[str, float | str | None]:
+    return {
+        "f1_hz": f1.f1_hz,
+        "f1_standard_error_hz": f1.standard_error_hz,
+        "f1_quality_db": f1.snr_db if f1.snr_db is None or np.isfinite(f1.snr_db) else None,
+        "f1_reason": None if f1.reason is None else f1.reason[:300],
+    }
+
+
+def analyse_one(passage: ClaimedPassage, layout: SensorLayout, include_multiple_presence: bool) -> Result:
     if passage.trace is None:
         raise ValueError("raw traces are missing")
     strain = decode_trace(passage.trace, passage.n_samples)
     f1 = passage_f1(strain, passage)
+    if passage.f1_hz is None:
+        # The bridge estimates its f1: no DAF without it (it sets the MAF span), and none
+        # with a guess; the passage is processed in full once the estimate is stable.
+        return HeldPassage(passage.passage_id, passage.bridge_id, **_f1_fields(f1))  # type: ignore[arg-type]
     result = analyse_passage(
         strain,
         sampling_rate_hz=passage.sampling_rate_hz,
@@ -84,11 +95,8 @@ def analyse_one(
         sensor_ids=sensor_ids,
         dafs=np.where(np.isfinite(dafs), dafs, np.nan),
         counts_in_windows=include_multiple_presence or not passage.multiple_presence,
-        f1_hz=f1.f1_hz,
-        f1_standard_error_hz=f1.standard_error_hz,
-        f1_quality_db=f1.snr_db if f1.snr_db is None or np.isfinite(f1.snr_db) else None,
-        f1_reason=None if f1.reason is None else f1.reason[:300],
         temperature_c=passage.temperature_c,
+        **_f1_fields(f1),  # type: ignore[arg-type]
     )
 
 
@@ -96,9 +104,9 @@ def analyse_claimed(
     claimed: Sequence[ClaimedPassage],
     layouts: Mapping[int, SensorLayout],
     include_multiple_presence: bool,
-) -> tuple[list[AnalysedPassage], list[Failure]]:
+) -> tuple[list[Result], list[Failure]]:
     """Analyse claimed passages; failures are kept, not raised."""
-    analysed: list[AnalysedPassage] = []
+    analysed: list[Result] = []
     failures: list[Failure] = []
     for passage in claimed:
         try:

@@ -20,7 +20,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.clock import utc_now
 from app.config import Settings
 from app.db.engine import unit_of_work
-from app.db.models import Bridge, PassageStatus
+from app.db.models import Bridge, F1Source, PassageStatus
 from app.db.repositories.derived import baselines_of_bridge, reset_bridge, status_counts, stored_di
 from app.db.repositories.queue import count_unfinished
 from app.db.repositories.windows import lock_bridge_and_windows
@@ -75,7 +75,13 @@ def _reset(session: Session, bridge_id: int, f1_hz: float | None) -> tuple[dict,
     if f1_hz is not None:
         if not (math.isfinite(f1_hz) and 0.1 <= f1_hz <= 100):
             raise InvalidInput("f1_hz must be between 0.1 and 100 Hz.")
+        # Given by the operator: registered from now on, also on a bridge that was estimating
+        # its own (its held passages are re-queued below with all the others).
         bridge.f1_hz = f1_hz
+        bridge.f1_source = F1Source.REGISTERED
+        bridge.f1_since = utc_now()
+        bridge.f1_estimate_standard_error_hz = None
+        bridge.f1_estimate_count = None
     before = stored_di(session, bridge_id)
     return before, reset_bridge(session, bridge_id)
 

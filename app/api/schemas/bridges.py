@@ -3,18 +3,21 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, Field, StringConstraints
 
 from app.api.schemas.common import NAME_PATTERN, Code, RequestModel
 from app.db.models import Bridge
 from app.services.bridges import (
+    F1_ESTIMATE_MAX_RELATIVE_SE,
+    F1_ESTIMATE_MIN_PASSAGES,
     F1_MEASURED_MIN_PASSAGES,
     F1_MEASURED_PASSAGES,
     F1_MISMATCH_FRACTION,
     MAX_F1_HZ,
     MIN_F1_HZ,
+    F1Estimation,
     MeasuredF1,
 )
 
@@ -46,7 +49,13 @@ class BridgeCreate(RequestModel):
     name: BridgeName
     span_m: Annotated[float, Field(gt=0.0, le=MAX_SPAN_M)]
     width_m: Annotated[float, Field(gt=0.0, le=MAX_WIDTH_M)]
-    f1_hz: Annotated[float, Field(ge=MIN_F1_HZ, le=MAX_F1_HZ, description="First natural frequency, Hz.")]
+    f1_hz: Annotated[float, Field(ge=MIN_F1_HZ, le=MAX_F1_HZ)] | None = Field(
+        default=None,
+        description=f"First natural frequency, Hz. Omitted (or null): the bridge estimates it from "
+        f"the free-vibration tails of its first passages (at least {F1_ESTIMATE_MIN_PASSAGES} with "
+        f"an f1, relative standard error at most {100 * F1_ESTIMATE_MAX_RELATIVE_SE:g} %); until "
+        "then its passages are held (status awaiting_f1) and processed in full once it is stable.",
+    )
     window_s: Annotated[int, Field(ge=MIN_WINDOW_S, le=MAX_WINDOW_S)] = 86_400
     velocity_bin_m_s: Annotated[float, Field(gt=0.0, le=MAX_VELOCITY_BIN_M_S)] = 0.3
     min_passages_per_bin: Annotated[int, Field(ge=1, le=1_000_000)] | None = Field(
@@ -72,7 +81,23 @@ class MeasuredF1Read(BaseModel):
     n_passages: int = Field(
         description=f"Latest passages with an f1 looked at (at most {F1_MEASURED_PASSAGES})."
     )
-    difference_percent: float = Field(description="(measured - registered) / registered, percent.")
+    difference_percent: float = Field(description="(measured - in use) / in use, percent.")
+
+
+class F1EstimateRead(BaseModel):
+    """The start-up estimate of a bridge registered without f1_hz."""
+
+    state: Literal["estimating", "stable"] = Field(
+        description="estimating: not yet stable, passages are held; stable: fixed as the bridge's f1."
+    )
+    f1_hz: float | None = Field(description="The aggregate so far (or the one fixed), Hz.")
+    standard_error_hz: float | None
+    count: int = Field(description="Passages with an f1 so far (or that the fixed estimate used).")
+    required_count: int = Field(default=F1_ESTIMATE_MIN_PASSAGES, description="Fewest passages with an f1.")
+    max_relative_standard_error: float = Field(
+        default=F1_ESTIMATE_MAX_RELATIVE_SE, description="Stable at or below this relative standard error."
+    )
+    passages_awaiting: int = Field(description="Passages held (status awaiting_f1) until it is stable.")
 
 
 class BridgeRead(BaseModel):
@@ -80,7 +105,18 @@ class BridgeRead(BaseModel):
     name: str
     span_m: float
     width_m: float
-    f1_hz: float = Field(description="Registered first natural frequency, Hz: the one the MAF uses.")
+    f1_hz: float | None = Field(
+        description="The first natural frequency the MAF uses, Hz (see f1_source); null while the "
+        "bridge is still estimating it."
+    )
+    f1_source: Literal["registered", "estimated", "estimating"] = Field(
+        description="registered: sent at registration (or set by shm reprocess --f1-hz); estimated: "
+        "measured from the bridge's first passages; estimating: not yet stable, no f1 in use."
+    )
+    f1_since: datetime | None = Field(description="When the f1 in use was set; null while estimating.")
+    f1_estimate: F1EstimateRead | None = Field(
+        default=None, description="The start-up estimate, for a bridge registered without f1_hz."
+    )
     window_s: int
     velocity_bin_m_s: float
     min_passages_per_bin: int
@@ -95,18 +131,35 @@ class BridgeRead(BaseModel):
     )
     f1_mismatch: str | None = Field(
         default=None,
-        description=f"Warning when the registered f1 differs from the measured one by more than "
+        description=f"Warning when the f1 in use differs from the measured one by more than "
         f"{100 * F1_MISMATCH_FRACTION:g} % (it biases every DAF); null otherwise.",
     )
 
 
-def bridge_read(bridge: Bridge, measured: MeasuredF1 | None = None) -> BridgeRead:
+def f1_estimate_read(estimation: F1Estimation | None) -> F1EstimateRead | None:
+    if estimation is None:
+        return None
+    return F1EstimateRead(
+        state="stable" if estimation.stable else "estimating",
+        f1_hz=estimation.f1_hz,
+        standard_error_hz=estimation.standard_error_hz,
+        count=estimation.count,
+        passages_awaiting=estimation.passages_awaiting,
+    )
+
+
+def bridge_read(
+    bridge: Bridge, measured: MeasuredF1 | None = None, estimation: F1Estimation | None = None
+) -> BridgeRead:
     return BridgeRead(
         id=bridge.id,
         name=bridge.name,
         span_m=bridge.span_m,
         width_m=bridge.width_m,
         f1_hz=bridge.f1_hz,
+        f1_source=bridge.f1_source,  # the CHECK allows only the three
+        f1_since=bridge.f1_since,
+        f1_estimate=f1_estimate_read(estimation),
         window_s=bridge.window_s,
         velocity_bin_m_s=bridge.velocity_bin_m_s,
         min_passages_per_bin=bridge.min_passages_per_bin,
@@ -126,7 +179,7 @@ def bridge_read(bridge: Bridge, measured: MeasuredF1 | None = None) -> BridgeRea
         f1_mismatch=None
         if measured is None or not measured.mismatch
         else (
-            f"registered f1 {bridge.f1_hz:g} Hz differs from the measured {measured.f1_hz:.4g} Hz by "
+            f"{bridge.f1_source} f1 {bridge.f1_hz:g} Hz differs from the measured {measured.f1_hz:.4g} Hz by "
             f"{measured.difference_percent:+.1f} % (margin {100 * F1_MISMATCH_FRACTION:g} %): "
             "the MAF span, hence every DAF, is biased; check the registration"
         ),

@@ -56,7 +56,13 @@ def _iso_text_only(value: object) -> object:
 
 
 IsoDatetime = Annotated[UtcDatetime, BeforeValidator(_iso_text_only)]
-PassageStatus = Literal["queued", "processing", "processed", "rejected"]
+PassageStatus = Literal["queued", "processing", "processed", "rejected", "awaiting_f1"]
+#: `reason` of a passage held for its bridge's f1 estimate.
+AWAITING_F1_REASON = (
+    "its bridge was registered without f1_hz and is still estimating it from its first passages "
+    "(see the bridge's f1_estimate); this passage's f1 is measured, its DAF is computed once the "
+    "estimate is stable"
+)
 
 #: How the traces are written: JSON arrays of numbers, or base64 of little-endian float32.
 StrainEncoding = Literal["json", "f32le-base64"]
@@ -116,7 +122,10 @@ class PassageRead(BaseModel):
     bridge_id: int
     passage_id: str
     status: PassageStatus
-    reason: str | None = Field(description="Why processing failed (last error), if it did.")
+    reason: str | None = Field(
+        description="Why processing failed (last error), if it did; why the passage waits, when "
+        "awaiting_f1 (its DAF waits for the bridge's f1 estimate)."
+    )
     attempts: int
     measured_at: datetime
     received_at: datetime
@@ -174,7 +183,13 @@ def passage_read(view: PassageView) -> PassageRead:
         bridge_id=passage.bridge_id,
         passage_id=passage.vendor_passage_id,
         status=passage.status,
-        reason=passage.last_error if passage.status == "rejected" else None,
+        reason=(
+            passage.last_error
+            if passage.status == "rejected"
+            else AWAITING_F1_REASON
+            if passage.status == "awaiting_f1"
+            else None
+        ),
         attempts=passage.attempts,
         measured_at=passage.measured_at,
         received_at=passage.received_at,

@@ -12,7 +12,7 @@ from sqlalchemy import ColumnElement, and_, delete, func, insert, literal, selec
 from sqlalchemy.orm import Session
 
 from app.db.models import (
-    UNFINISHED_STATUSES,
+    DAF_PENDING_STATUSES,
     Baseline,
     BaselineBin,
     BaselineMember,
@@ -135,13 +135,14 @@ def _counted_passages(
 
 
 def unfinished_in_period(session: Session, bridge_id: int, start: datetime, end: datetime) -> int:
-    """Passages of the period still queued or processing: a baseline would miss them."""
+    """Passages of the period still without their DAF (queued, processing, awaiting their
+    bridge's f1): a baseline would miss them."""
     stmt = (
         select(func.count())
         .select_from(Passage)
         .where(
             Passage.bridge_id == bridge_id,
-            Passage.status.in_(UNFINISHED_STATUSES),
+            Passage.status.in_(DAF_PENDING_STATUSES),
             Passage.measured_at >= start,
             Passage.measured_at < end,
         )

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-from sqlalchemy import select
+from datetime import datetime
+from typing import Any, cast
+
+from sqlalchemy import CursorResult, and_, select, update
 from sqlalchemy.orm import Session
 
-from app.db.models import Bridge, Passage, Sensor
+from app.db.models import Bridge, F1Source, Passage, PassageStatus, Sensor
 
 
 def add_bridge(session: Session, bridge: Bridge, sensors: list[Sensor]) -> Bridge:
@@ -48,3 +51,62 @@ def recent_passage_f1(session: Session, bridge_id: int, limit: int) -> list[tupl
         .limit(limit)
     )
     return [(float(f), float(se)) for f, se in rows if f is not None and se is not None]
+
+
+def awaiting_f1_estimates(session: Session, bridge_id: int) -> tuple[list[tuple[float, float]], int]:
+    """(f1_hz, standard error) of the bridge's passages held for its f1 that have one, and how
+    many are held in all (with or without an f1).
+
+    Bounded by the start-up: a bridge holds passages only until its estimate is stable.
+    """
+    rows = session.execute(
+        select(Passage.f1_hz, Passage.f1_standard_error_hz).where(
+            Passage.bridge_id == bridge_id, Passage.status == PassageStatus.AWAITING_F1
+        )
+    ).all()
+    estimates = [(float(f), float(se)) for f, se in rows if f is not None and se is not None]
+    return estimates, len(rows)
+
+
+def fix_estimated_f1(
+    session: Session, bridge_id: int, f1_hz: float, standard_error_hz: float, count: int, now: datetime
+) -> None:
+    """Make the start-up estimate the bridge's f1 (the caller holds the bridge row)."""
+    session.execute(
+        update(Bridge)
+        .where(Bridge.id == bridge_id, Bridge.f1_source == F1Source.ESTIMATING)
+        .values(
+            f1_hz=f1_hz,
+            f1_source=F1Source.ESTIMATED.value,
+            f1_since=now,
+            f1_estimate_standard_error_hz=standard_error_hz,
+            f1_estimate_count=count,
+        )
+    )
+
+
+def requeue_for_f1(session: Session, bridge_id: int) -> int:
+    """Queue again the bridge's passages held for its f1, and those claimed by a worker that saw
+    none (their claim is cleared, so that worker's results are dropped at its write); return
+    how many. Passage rows are locked in id order first, the writers' order after the bridge.
+    """
+    pending = and_(
+        Passage.bridge_id == bridge_id,
+        Passage.status.in_((PassageStatus.AWAITING_F1.value, PassageStatus.PROCESSING.value)),
+    )
+    session.execute(select(Passage.id).where(pending).order_by(Passage.id).with_for_update()).all()
+    result = session.execute(
+        update(Passage)
+        .where(pending)
+        .values(
+            status=PassageStatus.QUEUED.value,
+            attempts=0,
+            claim_token=None,
+            lease_expires_at=None,
+            claim_batch_size=None,
+            last_error=None,
+            processed_at=None,
+        )
+        .execution_options(synchronize_session=False)
+    )
+    return int(cast(CursorResult[Any], result).rowcount or 0)

@@ -105,7 +105,7 @@ class ClaimedPassage:
     n_samples: int
     multiple_presence: bool
     temperature_c: float | None
-    f1_hz: float
+    f1_hz: float | None  # the bridge's, at claim time; None while it estimates its own
     span_m: float
     velocity_bin_m_s: float
     window_s: int
@@ -316,17 +316,21 @@ _FINISH_PG = text(f"""
         ORDER BY id FOR UPDATE
     )
     UPDATE passages AS p SET
-        status = '{PassageStatus.PROCESSED}', processed_at = :now, velocity_bin = v.velocity_bin,
+        status = v.status,
+        processed_at = CASE WHEN v.status = '{PassageStatus.PROCESSED}' THEN CAST(:now AS timestamptz) END,
+        velocity_bin = v.velocity_bin,
         vehicle_class = v.vehicle_class, window_start = v.window_start,
         filter_span_samples = v.filter_span_samples,
         f1_hz = v.f1_hz, f1_standard_error_hz = v.f1_se, f1_quality_db = v.f1_db, f1_reason = v.f1_reason,
         claim_token = NULL, lease_expires_at = NULL, last_error = NULL
     FROM unnest(
-        CAST(:id AS bigint[]), CAST(:velocity_bin AS integer[]), CAST(:vehicle_class AS varchar[]),
+        CAST(:id AS bigint[]), CAST(:status AS varchar[]), CAST(:velocity_bin AS integer[]),
+        CAST(:vehicle_class AS varchar[]),
         CAST(:window_start AS timestamptz[]), CAST(:filter_span_samples AS integer[]),
         CAST(:f1_hz AS double precision[]), CAST(:f1_se AS double precision[]),
         CAST(:f1_db AS double precision[]), CAST(:f1_reason AS varchar[])
-    ) AS v(id, velocity_bin, vehicle_class, window_start, filter_span_samples, f1_hz, f1_se, f1_db, f1_reason)
+    ) AS v(id, status, velocity_bin, vehicle_class, window_start, filter_span_samples, f1_hz, f1_se, f1_db,
+           f1_reason)
     WHERE p.id = v.id AND p.id IN (SELECT id FROM mine)
     RETURNING p.id
 """)
@@ -334,24 +338,30 @@ _FINISH_PG = text(f"""
 
 @dataclass(frozen=True)
 class PassageResult:
-    """What processing stores on the passage row itself."""
+    """What processing stores on the passage row itself.
+
+    A passage of a bridge still estimating its f1 is stored ``awaiting_f1`` with its f1 only
+    (no window, no filter span: those come when it is processed in full).
+    """
 
     passage_id: int
-    velocity_bin: int
-    vehicle_class: str
-    window_start: datetime
-    filter_span_samples: int
+    velocity_bin: int | None
+    vehicle_class: str | None
+    window_start: datetime | None
+    filter_span_samples: int | None
     # The passage's f1 from its free-vibration tail (None with a reason when it has none).
     f1_hz: float | None = None
     f1_standard_error_hz: float | None = None
     f1_quality_db: float | None = None
     f1_reason: str | None = None
+    status: str = PassageStatus.PROCESSED.value
 
 
 def finish_passages(
     session: Session, results: Sequence[PassageResult], token: str, now: datetime
 ) -> set[int]:
-    """Mark those of the passages that this worker still holds processed; return their ids.
+    """Mark those of the passages that this worker still holds processed (or awaiting their
+    bridge's f1, as each result says); return their ids.
 
     A passage whose lease ran out may have been claimed by another worker in the
     meantime; its results must then be dropped, or it would count twice. The rows
@@ -367,6 +377,7 @@ def finish_passages(
                 "token": token,
                 "now": now,
                 "id": [r.passage_id for r in results],
+                "status": [r.status for r in results],
                 "velocity_bin": [r.velocity_bin for r in results],
                 "vehicle_class": [r.vehicle_class for r in results],
                 "window_start": [r.window_start for r in results],
@@ -387,8 +398,8 @@ def finish_passages(
             update(table)
             .where(p.id == bindparam("pid"))
             .values(
-                status=PassageStatus.PROCESSED.value,
-                processed_at=now,
+                status=bindparam("status"),
+                processed_at=bindparam("processed_at", type_=UTCDateTime()),
                 velocity_bin=bindparam("vb"),
                 vehicle_class=bindparam("vc"),
                 window_start=bindparam("ws", type_=UTCDateTime()),
@@ -404,6 +415,8 @@ def finish_passages(
             [
                 {
                     "pid": r.passage_id,
+                    "status": r.status,
+                    "processed_at": now if r.status == PassageStatus.PROCESSED else None,
                     "vb": r.velocity_bin,
                     "vc": r.vehicle_class,
                     "ws": r.window_start,

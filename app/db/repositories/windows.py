@@ -39,6 +39,7 @@ class BridgeState:
     min_passages_per_bin: int
     min_dynamic_increment: float
     version: int | None
+    f1_hz: float | None = None  # None while the bridge estimates its f1 (f1_source 'estimating')
 
 
 @dataclass(frozen=True)
@@ -81,7 +82,9 @@ def _insert(session: Session) -> Any:
 ASYNC_COMMIT = func.set_config("synchronous_commit", "off", True)
 
 
-def share_bridges(session: Session, bridge_ids: Iterable[int]) -> dict[int, BridgeState]:
+def share_bridges(
+    session: Session, bridge_ids: Iterable[int], *, exclusive: bool = False
+) -> dict[int, BridgeState]:
     """Hold the bridges' rows in share mode for this transaction (workers' first lock).
 
     Every writer locks in one order, bridge -> passages -> windows: workers share the
@@ -92,6 +95,11 @@ def share_bridges(session: Session, bridge_ids: Iterable[int]) -> dict[int, Brid
     sees, a concurrent activation), so its active baseline is the one to use.
     On PostgreSQL the same statement makes the transaction commit asynchronously
     (`ASYNC_COMMIT`).
+
+    ``exclusive`` takes the rows FOR NO KEY UPDATE instead (still in id order), for a batch
+    that may fix a bridge's estimated f1: that write updates the bridge row, and two workers
+    that both held it in share mode would deadlock upgrading. Only batches holding passages
+    of a bridge that is still estimating its f1 ask for it (its first few dozen passages).
     """
     b = Bridge
     postgres = is_postgresql(session)
@@ -103,13 +111,14 @@ def share_bridges(session: Session, bridge_ids: Iterable[int]) -> dict[int, Brid
             b.min_passages_per_bin,
             b.min_dynamic_increment,
             version,
+            b.f1_hz,
             *([ASYNC_COMMIT] if postgres else []),
         )
         .where(b.id.in_(sorted(set(bridge_ids))))
         .order_by(b.id)
-        .with_for_update(read=True)
+        .with_for_update(read=not exclusive, key_share=exclusive)
     ).all()
-    return {row[0]: BridgeState(row[0], row[1], row[2], row[3], row[4]) for row in rows}
+    return {row[0]: BridgeState(row[0], row[1], row[2], row[3], row[4], row[5]) for row in rows}
 
 
 def lock_bridge_and_windows(session: Session, bridge_id: int) -> list[datetime]:
