@@ -273,13 +273,15 @@ def settle_f1_estimate(
     it, or claimed meanwhile by a worker that saw no f1, goes back to the queue to be processed
     in full with that f1: none is lost, and every DAF uses the one f1.
 
-    `f1_in_use_hz` is the bridge's f1 as read under that lock. It is None whenever passages
-    were held, since fixing an f1 (here, or `shm reprocess --f1-hz`) clears the claims of the
-    passages analysed without one; should one be held anyway, it is queued again rather than
-    left waiting for an estimate that will not come.
+    `f1_in_use_hz` is the bridge's f1 as read under that lock. Fixing an f1 (here, or
+    `shm reprocess --f1-hz`) clears the claims of the passages then claimed, so their results
+    are dropped; but a claim that committed between the fix's re-queue and its commit read the
+    bridge before the fix (no f1) and holds passages that nothing cleared. Its write then finds
+    an f1 in use here, and queues the passages it just held again, rather than leave them
+    waiting for an estimate that will not come.
     """
     if f1_in_use_hz is not None:
-        repo.requeue_for_f1(session, bridge_id)
+        repo.requeue_for_f1(session, bridge_id, claimed_too=False)
         return False
     estimates, _ = repo.awaiting_f1_estimates(session, bridge_id)
     estimate = startup_estimate(estimates)

@@ -85,15 +85,16 @@ def fix_estimated_f1(
     )
 
 
-def requeue_for_f1(session: Session, bridge_id: int) -> int:
-    """Queue again the bridge's passages held for its f1, and those claimed by a worker that saw
-    none (their claim is cleared, so that worker's results are dropped at its write); return
-    how many. Passage rows are locked in id order first, the writers' order after the bridge.
+def requeue_for_f1(session: Session, bridge_id: int, *, claimed_too: bool = True) -> int:
+    """Queue again the bridge's passages held for its f1 and, with `claimed_too`, those claimed
+    by a worker (which saw no f1: their claim is cleared, so that worker's results are dropped
+    at its write); return how many. Passage rows are locked in id order first, the writers'
+    order after the bridge.
     """
-    pending = and_(
-        Passage.bridge_id == bridge_id,
-        Passage.status.in_((PassageStatus.AWAITING_F1.value, PassageStatus.PROCESSING.value)),
-    )
+    statuses = [PassageStatus.AWAITING_F1.value]
+    if claimed_too:
+        statuses.append(PassageStatus.PROCESSING.value)
+    pending = and_(Passage.bridge_id == bridge_id, Passage.status.in_(statuses))
     session.execute(select(Passage.id).where(pending).order_by(Passage.id).with_for_update()).all()
     result = session.execute(
         update(Passage)
