@@ -37,3 +37,15 @@ groups:
         labels: {severity: warning}
         annotations:
           summary: "Bridge {{ $labels.bridge_id }}: latest DI {{ $value | printf \"%.1f\" }} %"
+      - alert: ShmF1Mismatch
+        expr: shm_f1_mismatch_ratio and on(bridge_id) (shm_f1_mismatch == 1)
+        for: 1h
+        labels: {severity: warning}
+        annotations:
+          summary: "Bridge {{ $labels.bridge_id }}: measured f1 differs from the f1 in use by {{ $value | humanizePercentage }}; every DAF is biased, check the registration"
+      - alert: ShmF1StillEstimating
+        expr: shm_f1_estimating == 1 and shm_passages_awaiting_f1 > 500
+        for: 6h
+        labels: {severity: warning}
+        annotations:
+          summary: "Bridge {{ $labels.bridge_id }}: f1 estimate not stable after 500 passages (tails too short or noisy); give an f1 with shm reprocess --f1-hz"

@@ -15,6 +15,7 @@ from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Histo
 from sqlalchemy.orm import Session
 
 from app.alerts.indicators import SCORE_COLUMN
+from app.analysis.f1_bridge import F1_MEASURED_PASSAGES, F1_MISMATCH_FRACTION, measured_against
 from app.db.repositories import metrics as repo
 
 #: Bucket bounds of the received -> processed latency, seconds.
@@ -30,6 +31,7 @@ class _DatabaseCollector:
         yield from self._passages()
         yield from self._webhooks()
         yield from self._windows_and_rules()
+        yield from self._f1()
 
     def _passages(self) -> Iterator[Metric]:
         received = CounterMetricFamily(
@@ -40,6 +42,11 @@ class _DatabaseCollector:
             "shm_passages_rejected", "Passages rejected by processing.", labels=["bridge_id"]
         )
         depth = GaugeMetricFamily("shm_queue_depth", "Passages queued or being processed.")
+        awaiting = GaugeMetricFamily(
+            "shm_passages_awaiting_f1",
+            "Passages held until their bridge's start-up f1 estimate is stable.",
+            labels=["bridge_id"],
+        )
         totals: dict[int, dict[str, int]] = {}
         for bridge_id, status, n in repo.passages_by_status(self.session):
             totals.setdefault(bridge_id, {})[status] = n
@@ -49,6 +56,7 @@ class _DatabaseCollector:
             received.add_metric(label, sum(counts.values()))
             processed.add_metric(label, counts.get("processed", 0))
             rejected.add_metric(label, counts.get("rejected", 0))
+            awaiting.add_metric(label, counts.get("awaiting_f1", 0))
             unfinished += counts.get("queued", 0) + counts.get("processing", 0)
         depth.add_metric([], unfinished)
         oldest = repo.oldest_unfinished_received_at(self.session)
@@ -62,7 +70,7 @@ class _DatabaseCollector:
         )
         buckets = [(str(bound), n) for bound, n in zip(LATENCY_BUCKETS_S, cumulative, strict=True)]
         latency.add_metric([], [*buckets, ("+Inf", count)], sum_value=total)
-        yield from (received, processed, rejected, depth, age, latency)
+        yield from (received, processed, rejected, awaiting, depth, age, latency)
 
     def _webhooks(self) -> Iterator[Metric]:
         attempts = CounterMetricFamily(
@@ -113,6 +121,48 @@ class _DatabaseCollector:
                 rules.add_metric([str(bridge_id), state], counts.get(state, 0))
             firing.add_metric([str(bridge_id)], counts.get("firing", 0))
         yield from (di, score, rules, firing)
+
+    def _f1(self) -> Iterator[Metric]:
+        """The f1 in use against the one the latest passages measure (`app.analysis.f1_bridge`)."""
+        in_use = GaugeMetricFamily(
+            "shm_f1_hz",
+            "First natural frequency the MAF uses, Hz (absent while the bridge estimates it).",
+            labels=["bridge_id", "source"],
+        )
+        estimating = GaugeMetricFamily(
+            "shm_f1_estimating",
+            "1 while the bridge is still estimating its f1 (no DAF yet).",
+            labels=["bridge_id"],
+        )
+        measured = GaugeMetricFamily(
+            "shm_f1_measured_hz",
+            f"f1 measured over the latest {F1_MEASURED_PASSAGES} passages with one, Hz.",
+            labels=["bridge_id"],
+        )
+        ratio = GaugeMetricFamily(
+            "shm_f1_mismatch_ratio",
+            "(measured f1 - f1 in use) / f1 in use; a wrong f1 biases every DAF.",
+            labels=["bridge_id"],
+        )
+        warning = GaugeMetricFamily(
+            "shm_f1_mismatch",
+            f"1 when |shm_f1_mismatch_ratio| exceeds {F1_MISMATCH_FRACTION:g}, else 0.",
+            labels=["bridge_id"],
+        )
+        recent = repo.recent_passage_f1_by_bridge(self.session, F1_MEASURED_PASSAGES)
+        for bridge_id, f1_hz, source in repo.bridges_f1(self.session):
+            label = [str(bridge_id)]
+            estimating.add_metric(label, 1 if f1_hz is None else 0)
+            if f1_hz is None:
+                continue
+            in_use.add_metric([str(bridge_id), source], f1_hz)
+            comparison = measured_against(recent.get(bridge_id, []), f1_hz)
+            if comparison is None:  # too few passages with an f1: no figure rather than a 0
+                continue
+            measured.add_metric(label, comparison.f1_hz)
+            ratio.add_metric(label, comparison.difference_percent / 100.0)
+            warning.add_metric(label, 1 if comparison.mismatch else 0)
+        yield from (in_use, estimating, measured, ratio, warning)
 
 
 def render(session: Session, now: datetime) -> bytes:

@@ -190,7 +190,7 @@ def test_every_metric_the_ops_examples_use_is_exposed(make) -> None:
 
     root = Path(__file__).resolve().parents[2] / "ops"
     text = (root / "prometheus-alerts.yml").read_text() + (root / "grafana-dashboard.json").read_text()
-    used = set(re.findall(r"\bshm_[a-z_]+", text)) - {"shm_service"}
+    used = set(re.findall(r"\bshm_[a-z0-9_]+", text)) - {"shm_service"}
     exposed = make().get("/metrics").text
     types = set(re.findall(r"^# TYPE (\S+) ", exposed, re.MULTILINE))
     missing = sorted(name for name in used if name not in types and name.removesuffix("_bucket") not in types)

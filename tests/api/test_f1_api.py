@@ -10,6 +10,7 @@ from datetime import timedelta
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from prometheus_client.parser import text_string_to_metric_families
 
 from app.services.bridges import F1_MEASURED_MIN_PASSAGES
 from app.worker.loop import Worker
@@ -83,3 +84,40 @@ def test_f1_per_passage_per_window_and_the_mismatch_warning(client: TestClient) 
     listed = {b["id"]: b for b in client.get("/v1/bridges").json()["items"]}
     assert listed[wrong["id"]]["f1_mismatch"] == bad["f1_mismatch"]
     assert listed[right["id"]]["f1_mismatch"] is None
+
+    # The same comparison in /metrics, computed from the database at the scrape.
+    samples = {
+        (s.name, s.labels.get("bridge_id")): s
+        for family in text_string_to_metric_families(client.get("/metrics").text)
+        for s in family.samples
+    }
+    for body, bridge in ((good, right), (bad, wrong)):
+        key = str(bridge["id"])
+        expected_ratio = body["measured_f1"]["difference_percent"] / 100
+        assert samples[("shm_f1_mismatch_ratio", key)].value == pytest.approx(expected_ratio, rel=1e-9)
+        assert samples[("shm_f1_measured_hz", key)].value == pytest.approx(body["measured_f1"]["f1_hz"])
+        assert samples[("shm_f1_hz", key)].labels["source"] == "registered"
+        assert samples[("shm_f1_estimating", key)].value == 0
+    assert samples[("shm_f1_mismatch", str(right["id"]))].value == 0
+    assert samples[("shm_f1_mismatch", str(wrong["id"]))].value == 1
+    # Independent of the service: 6 % high registered, so measured / registered - 1 = 1/1.06 - 1.
+    assert samples[("shm_f1_mismatch_ratio", str(wrong["id"]))].value == pytest.approx(
+        1 / 1.06 - 1, abs=0.003
+    )
+
+
+def test_metrics_before_any_passage_and_for_a_bridge_estimating_its_f1(client: TestClient) -> None:
+    registered = client.post("/v1/bridges", json=bridge_body("Registered")).json()
+    estimating = client.post("/v1/bridges", json=bridge_body("Estimating", f1_hz=None)).json()
+    text = client.get("/metrics").text
+    samples = {
+        (s.name, s.labels.get("bridge_id")): s.value
+        for family in text_string_to_metric_families(text)
+        for s in family.samples
+    }
+    assert samples[("shm_f1_estimating", str(estimating["id"]))] == 1
+    assert samples[("shm_f1_estimating", str(registered["id"]))] == 0
+    assert samples[("shm_f1_hz", str(registered["id"]))] == F1_HZ
+    assert ("shm_f1_hz", str(estimating["id"])) not in samples
+    # Too few passages with an f1: no ratio rather than a misleading 0.
+    assert not any(name == "shm_f1_mismatch_ratio" for name, _ in samples)

@@ -15,7 +15,7 @@ from sqlalchemy import Float, and_, case, cast, func, select
 from sqlalchemy.orm import Session
 from sqlalchemy.sql.elements import ColumnElement
 
-from app.db.models import AlertRule, DamageWindow, Passage, WebhookAttempt, WebhookDelivery
+from app.db.models import AlertRule, Bridge, DamageWindow, Passage, WebhookAttempt, WebhookDelivery
 
 
 def _seconds_between(session: Session, start: Any, end: Any) -> ColumnElement[Any]:
@@ -99,3 +99,36 @@ def rules_by_state(session: Session) -> list[tuple[int, str, int]]:
         .group_by(AlertRule.bridge_id, AlertRule.state)
     ).all()
     return [(int(b), str(s), int(n)) for b, s, n in rows]
+
+
+def bridges_f1(session: Session) -> list[tuple[int, float | None, str]]:
+    """(bridge id, f1 in use or None while estimating, f1 source) of every bridge."""
+    rows = session.execute(select(Bridge.id, Bridge.f1_hz, Bridge.f1_source).order_by(Bridge.id)).all()
+    return [(int(b), None if f is None else float(f), str(s)) for b, f, s in rows]
+
+
+def recent_passage_f1_by_bridge(session: Session, limit: int) -> dict[int, list[tuple[float, float]]]:
+    """Each bridge's latest ``limit`` passages' (f1_hz, standard error), those that have one.
+
+    One statement for all bridges (a window function ranks each bridge's passages by
+    measured_at), the same passages `app.db.repositories.bridges.recent_passage_f1` picks.
+    """
+    rank = (
+        func.row_number()
+        .over(partition_by=Passage.bridge_id, order_by=(Passage.measured_at.desc(), Passage.id.desc()))
+        .label("rank")
+    )
+    ranked = (
+        select(Passage.bridge_id, Passage.f1_hz, Passage.f1_standard_error_hz, rank)
+        .where(Passage.f1_hz.is_not(None), Passage.f1_standard_error_hz.is_not(None))
+        .subquery()
+    )
+    rows = session.execute(
+        select(ranked.c.bridge_id, ranked.c.f1_hz, ranked.c.f1_standard_error_hz).where(
+            ranked.c.rank <= limit
+        )
+    ).all()
+    result: dict[int, list[tuple[float, float]]] = {}
+    for bridge_id, f1_hz, se in rows:
+        result.setdefault(int(bridge_id), []).append((float(f1_hz), float(se)))
+    return result
