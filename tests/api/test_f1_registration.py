@@ -113,6 +113,10 @@ def test_a_bridge_without_f1_estimates_it_then_computes_the_dafs_of_a_bridge_reg
     )
     assert refused.status_code == 409, refused.text
     assert refused.headers["content-type"].startswith("application/problem+json")
+    # The dashboard pages of a bridge without an f1 and of a held passage render.
+    assert client.get(f"/bridges/{bridge_id}").status_code == 200
+    page = client.get(f"/passages/{ids[0]}")
+    assert page.status_code == 200 and "awaiting_f1" in page.text
 
     before = datetime.fromisoformat(created["created_at"])
     worker.drain()
