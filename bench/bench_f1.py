@@ -128,6 +128,32 @@ def worker_step_ms(strain: np.ndarray) -> tuple[float, float, float | None]:
     return t_with, t_without, with_f1.f1_hz
 
 
+def f1_after_decode_ms(strain: np.ndarray) -> tuple[float, float]:
+    """Median of the worker's f1 step alone, timed right after a fresh decode of the trace row
+    (as in `analyse_one`) and repeated on one decoded record (warm caches), ms.
+
+    The gap between the two is what the worker's f1 costs beyond the estimator's own warm time:
+    the decode (zstd, 60,000 samples) evicts the estimator's code and data from the caches.
+    """
+    codes = [s.code for s in SENSORS]
+    trace = PassageTrace(passage_id=1, sensor_codes=codes, **trace_columns(strain))
+    start = tail_start_index(RATE_HZ, SPEED_M_S, PAPER_TRUCK_AXLE_SPACINGS_M, SPAN_M)
+    fresh, warm = [], []
+    decoded = worker_processing.decode_trace(trace, strain.shape[1])
+    for i in range(REPEATS + 10):
+        again = worker_processing.decode_trace(trace, strain.shape[1])
+        begin = time.perf_counter()
+        estimate_f1(again, RATE_HZ, start)
+        middle = time.perf_counter()
+        estimate_f1(decoded, RATE_HZ, start)
+        estimate_f1(decoded, RATE_HZ, start)  # the first of two on one record may still be cold
+        end = time.perf_counter()
+        if i >= 10:
+            fresh.append(middle - begin)
+            warm.append((end - middle) / 2)
+    return statistics.median(fresh) * 1e3, statistics.median(warm) * 1e3
+
+
 def main() -> None:
     start = tail_start_index(RATE_HZ, SPEED_M_S, PAPER_TRUCK_AXLE_SPACINGS_M, SPAN_M)
     passage = synthetic_passage(SPEED_M_S, n_samples=start + int(TAIL_S * RATE_HZ), f1_hz=4.2401)
@@ -157,6 +183,7 @@ def main() -> None:
     )
     t_scipy = median_ms(lambda: scipy_refinement(y, t, 2 * math.pi * result.damped_frequency_hz * 1.002), 300)
     t_worker_with, t_worker_without, worker_f1_hz = worker_step_ms(strain)
+    t_fresh, t_warm = f1_after_decode_ms(strain)
 
     load = os.getloadavg()
     print(
@@ -186,6 +213,10 @@ def main() -> None:
     print(
         f"  f1 adds {added_ms:.3f} ms per passage to the worker's analysis step "
         f"(target < {TARGET_MS:.1f} ms: {'met' if added_ms < TARGET_MS else 'NOT met'})"
+    )
+    print(
+        f"  where it goes: estimate_f1 on the decoded record right after its decode median {t_fresh:8.3f} ms, "
+        f"on one decoded record again and again {t_warm:8.3f} ms"
     )
     print(
         f"  refinement by scipy least_squares alone median {t_scipy:8.3f} ms "

@@ -7,6 +7,12 @@ order (created, locked and counted by one upsert), their f1 and temperature sums
 accumulator sums, and the windows' DI recomputed from their accumulators. On PostgreSQL
 each step is one statement over arrays, whatever the batch size: nine round trips, commit
 included, for a batch of one bridge (plus one for the claim and its commit).
+
+A passage of a bridge registered without f1 (`HeldPassage`) is stored ``awaiting_f1`` by the
+same passage update and enters no window; such a batch takes its bridges' rows exclusively,
+since the write that makes the bridge's f1 estimate stable fixes it on the bridge row and
+queues its held passages again (`app.services.bridges.settle_f1_estimate`), between the
+passages and the windows in the locking order.
 """
 
 from __future__ import annotations
