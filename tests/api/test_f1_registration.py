@@ -114,7 +114,8 @@ def test_a_bridge_without_f1_estimates_it_then_computes_the_dafs_of_a_bridge_reg
     assert refused.status_code == 409, refused.text
     assert refused.headers["content-type"].startswith("application/problem+json")
     # The dashboard pages of a bridge without an f1 and of a held passage render.
-    assert client.get(f"/bridges/{bridge_id}").status_code == 200
+    bridge_page = client.get(f"/bridges/{bridge_id}")
+    assert bridge_page.status_code == 200 and "estimating: its passages wait" in bridge_page.text
     page = client.get(f"/passages/{ids[0]}")
     assert page.status_code == 200 and "awaiting_f1" in page.text
 
@@ -128,6 +129,7 @@ def test_a_bridge_without_f1_estimates_it_then_computes_the_dafs_of_a_bridge_reg
     assert estimate["state"] == "stable" and estimate["passages_awaiting"] == 0
     assert F1_ESTIMATE_MIN_PASSAGES <= estimate["count"] <= N_PASSAGES
     assert estimate["standard_error_hz"] <= estimate["max_relative_standard_error"] * estimated["f1_hz"]
+    assert "(estimated since " in client.get(f"/bridges/{bridge_id}").text
     listed = {b["id"]: b for b in client.get("/v1/bridges").json()["items"]}
     assert listed[bridge_id]["f1_source"] == "estimated"
     assert listed[bridge_id]["f1_since"] == estimated["f1_since"]
