@@ -181,6 +181,11 @@ def bridge_read(
         else (
             f"{bridge.f1_source} f1 {bridge.f1_hz:g} Hz differs from the measured {measured.f1_hz:.4g} Hz by "
             f"{measured.difference_percent:+.1f} % (margin {100 * F1_MISMATCH_FRACTION:g} %): "
-            "the MAF span, hence every DAF, is biased; check the registration"
+            "the MAF span, hence every DAF, is biased; "
+            + (
+                "check the registration"
+                if bridge.f1_source == "registered"
+                else "the bridge changed since its estimate (shm reprocess --f1-hz sets a new f1)"
+            )
         ),
     )
