@@ -157,9 +157,14 @@ def test_the_value_bound_counts_every_value() -> None:
         b"[[],[[]],{}]",
         b'{"a":[1,2,{"b":[3]}],"c":{}}',
         b'["x,y", ":", 1]',
+        b'{"":0,"":[0,[]]}',
+        b"[[[[[[]]]]]]",
         orjson.dumps(passage_body("p", MEASURED_AT, 20.0, n_samples=30)),
     ):
-        assert json_body.count_json_values_bound(document) >= values(orjson.loads(document)), document
+        n_values = values(orjson.loads(document))
+        assert json_body.count_json_values_bound(document) >= n_values, document
+        # check_value_count skips the count for a body too short to exceed its limit:
+        assert n_values <= len(document) // 2 + 1, document
 
 
 def test_oversized_traces_are_refused_before_the_model_sees_them(

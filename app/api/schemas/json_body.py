@@ -97,6 +97,10 @@ def check_value_count(body: bytes | bytearray, max_values: int) -> None:
     of JSON, so the memory of parsing is bounded by the number of values, not by the bytes.
     """
     limit = max_values + STRUCTURE_SLACK
+    # Values are separated by one byte at least, so a body of n bytes holds at most n // 2 + 1:
+    # most bodies are too short to need the four counting passes over them.
+    if len(body) // 2 + 1 <= limit:
+        return
     bound = count_json_values_bound(body)
     if bound > limit:
         raise PayloadTooLarge(
