@@ -45,15 +45,21 @@ import orjson
 from pg_scratch import create_database, drop_database
 from pydantic import BaseModel, ConfigDict
 
+from app.api.passages import _ingest_and_commit
+from app.api.schemas.bridges import BridgeCreate
 from app.api.schemas.common import validate_object
+from app.api.schemas.json_body import check_value_count, parse_passage_json
 from app.api.schemas.passages import PassageIn
 from app.config import Settings
+from app.db.engine import build_engine, session_factory, unit_of_work
 from app.db.migrate import upgrade_to_head
-from app.services.ingestion import prepare_passage
+from app.services.bridges import create_bridge
+from app.services.ingestion import SensorCodeCache, prepare_passage
 from tests.synthetic import bridge_body, passage_body
 
-TARGET_PER_S = 150.0
+TARGET_PER_S = 250.0  # issue 6 (150/s was the first target)
 TARGET_COMPACT_PER_S = 400.0
+TARGET_FLOOR_RATIO = 1.5  # server CPU per passage over the floor (issue 6)
 N_SAMPLES = 2000
 DECIMALS = 9  # ~400 KB bodies, as the issue states
 T0 = datetime(2026, 11, 1, tzinfo=UTC)
@@ -311,6 +317,37 @@ def parse_step_ms(bodies: list[bytes]) -> tuple[float, float]:
     return results[0], results[1]
 
 
+def floor_cpu_ms(database_url: str, n: int, label: str, encoding: str = "json") -> float:
+    """CPU ms per passage of the work itself, in this process, without HTTP: the route's own
+    steps (value count, parse, validate, encode, insert and commit, on the same database).
+
+    The floor the issue states, "parse + validate + encode + insert": the server's CPU per
+    passage over it is what HTTP, the middleware and the thread hop add.
+    """
+    settings = Settings(database_url=database_url)
+    engine = build_engine(database_url)
+    factory = session_factory(engine)
+    try:
+        with unit_of_work(factory) as session:
+            registration = validate_object(BridgeCreate, bridge_body(f"floor {label}"), "A bridge")
+            bridge_id = create_bridge(session, registration, settings)[0].id
+        cache = SensorCodeCache()
+        bodies = build_bodies(n + 10, f"floor-{label}", encoding)
+
+        def ingest(raw: bytes) -> None:
+            check_value_count(raw, settings.max_values_per_passage)
+            _ingest_and_commit(factory, bridge_id, parse_passage_json(raw), settings, cache)
+
+        for raw in bodies[:10]:
+            ingest(raw)
+        started = time.process_time()
+        for raw in bodies[10:]:
+            ingest(raw)
+        return 1e3 * (time.process_time() - started) / n
+    finally:
+        engine.dispose()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--passages", type=int, default=600)
@@ -330,10 +367,15 @@ def main() -> None:
     )
 
     rows: list[tuple[str, dict[str, float]]] = []
+    floors: dict[str, float] = {}
     database = postgres_database()
     if database is not None:
         name, url = database
         try:
+            floors = {
+                "PostgreSQL": floor_cpu_ms(url, min(args.passages, 200), "json"),
+                "PostgreSQL, f32le-b64": floor_cpu_ms(url, min(args.passages, 200), "b64", "f32le-base64"),
+            }
             rows.append(("PostgreSQL", run_http("pg", url, args.passages, args.concurrency)))
             rows.append(
                 (
@@ -367,6 +409,12 @@ def main() -> None:
     print(f"{'target':<22}{TARGET_PER_S:>12.1f}")
     print(f"{'target, f32le-b64':<22}{TARGET_COMPACT_PER_S:>12.1f}{'':>30}{'<= half of JSON':>24}")
     by_label = dict(rows)
+    for label, floor_ms in floors.items():
+        ratio = by_label[label]["server_cpu_ms"] / floor_ms
+        print(
+            f"{label}: floor (parse + validate + encode + insert, in-process, no HTTP) {floor_ms:.2f} ms "
+            f"CPU per passage; server / floor {ratio:.2f}x (target <= {TARGET_FLOOR_RATIO}x)"
+        )
     if "PostgreSQL" in by_label:
         json_row, b64_row = by_label["PostgreSQL"], by_label["PostgreSQL, f32le-b64"]
         print(
