@@ -169,15 +169,18 @@ def registered_codes(session: Session, bridge_id: int) -> list[str]:
 
 
 def bridge_f1_hz(session: Session, bridge_id: int) -> float | None:
+    """The bridge's f1 in use; None for an unknown bridge or one still estimating its f1 (then
+    only the two-sample minimum applies: a record too short for the f1 found later fails at the
+    worker, after its attempts, with that reason)."""
     return bridge_analysis_settings(session, bridge_id)[0]
 
 
 def bridge_analysis_settings(session: Session, bridge_id: int) -> tuple[float | None, float | None]:
-    """The bridge's (f1_hz, prefilter_cutoff_hz); (None, None) for an unknown bridge."""
+    """The bridge's (f1_hz in use, prefilter_cutoff_hz); (None, None) for an unknown bridge."""
     bridge = bridges_repo.get_bridge(session, bridge_id)
     if bridge is None:
         return None, None
-    return float(bridge.f1_hz), bridge.prefilter_cutoff_hz
+    return (None if bridge.f1_hz is None else float(bridge.f1_hz)), bridge.prefilter_cutoff_hz
 
 
 #: How long a cached f1 and pre-filter cut-off are trusted, s: `shm reprocess --f1-hz` and a

@@ -21,7 +21,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.clock import utc_now
 from app.config import Settings
 from app.db.engine import unit_of_work
-from app.db.models import Bridge, PassageStatus
+from app.db.models import Bridge, F1Source, PassageStatus
 from app.db.repositories.derived import baselines_of_bridge, reset_bridge, status_counts, stored_di
 from app.db.repositories.queue import count_unfinished
 from app.db.repositories.windows import lock_bridge_and_windows
@@ -82,7 +82,13 @@ def _reset(session: Session, bridge_id: int, f1_hz: float | None) -> tuple[dict,
                 f"f1_hz must stay under the bridge's pre-filter cut-off of {bridge.prefilter_cutoff_hz:g} Hz; "
                 "change the cut-off first (PATCH /v1/bridges/{id})."
             )
+        # Given by the operator: registered from now on, also on a bridge that was estimating
+        # its own (its held passages are re-queued below with all the others).
         bridge.f1_hz = f1_hz
+        bridge.f1_source = F1Source.REGISTERED
+        bridge.f1_since = utc_now()
+        bridge.f1_estimate_standard_error_hz = None
+        bridge.f1_estimate_count = None
     # Every passage is re-queued below and will be processed with the bridge's current
     # pre-filter cut-off (read at claim), so the derived data no longer mix cut-offs; a PATCH
     # of the cut-off from now on marks it again.

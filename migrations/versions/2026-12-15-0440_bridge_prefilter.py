@@ -6,8 +6,8 @@ bridges keep their DAFs. ``prefilter_changed_at``: when the cut-off last changed
 bridge already had passages, i.e. since when its stored DAFs mix cut-offs; a reprocess
 clears it.
 
-Revision ID: 0010
-Revises: 0009
+Revision ID: 0011
+Revises: 0010
 Create Date: 2026-12-15 04:40:00
 """
 
@@ -16,8 +16,8 @@ from __future__ import annotations
 import sqlalchemy as sa
 from alembic import op
 
-revision = "0010"
-down_revision = "0009"
+revision = "0011"
+down_revision = "0010"
 branch_labels = None
 depends_on = None
 
