@@ -89,3 +89,11 @@ def test_ingestion_refuses_a_passage_sampled_too_slowly_for_the_cutoff(client: T
     )
     assert batch.status_code in (200, 207), batch.text
     assert "below_prefilter_nyquist" in batch.text
+
+
+def test_a_bridge_estimating_its_f1_takes_a_cutoff(client: TestClient) -> None:
+    body = bridge_body(prefilter_cutoff_hz=10.0)
+    del body["f1_hz"]
+    created = client.post("/v1/bridges", json=body)
+    assert created.status_code == 201, created.text
+    assert created.json()["prefilter_cutoff_hz"] == 10.0
