@@ -7,6 +7,12 @@ order (created, locked and counted by one upsert), their f1 and temperature sums
 accumulator sums, and the windows' DI recomputed from their accumulators. On PostgreSQL
 each step is one statement over arrays, whatever the batch size: nine round trips, commit
 included, for a batch of one bridge (plus one for the claim and its commit).
+
+A passage of a bridge registered without f1 (`HeldPassage`) is stored ``awaiting_f1`` by the
+same passage update and enters no window; such a batch takes its bridges' rows exclusively,
+since the write that makes the bridge's f1 estimate stable fixes it on the bridge row and
+queues its held passages again (`app.services.bridges.settle_f1_estimate`), between the
+passages and the windows in the locking order.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import numpy as np
 from sqlalchemy.orm import Session
 
 from app.analysis.f1_window import f1_sums
+from app.db.models import PassageStatus
 from app.db.repositories.dafs import insert_dafs
 from app.db.repositories.queue import PassageResult, finish_passages, load_sensors, release_failed
 from app.db.repositories.windows import (
@@ -30,6 +37,7 @@ from app.db.repositories.windows import (
     share_bridges,
     upsert_windows,
 )
+from app.services.bridges import settle_f1_estimate
 from app.services.damage_index import BinsCache, SensorLayout, refresh_for_state
 
 
@@ -60,6 +68,25 @@ class AnalysedPassage:
     temperature_c: float | None = None
     #: Why some sensors have no DAF (`app.worker.processing.missing_daf_reason`); None if all do.
     daf_reason: str | None = None
+
+
+@dataclass(frozen=True)
+class HeldPassage:
+    """A passage of a bridge still estimating its f1 (registered without one): its f1 only.
+
+    Stored ``awaiting_f1``: no DAF, no window, until the bridge's estimate is stable and the
+    passage is processed in full (`app.services.bridges.settle_f1_estimate`).
+    """
+
+    passage_id: int
+    bridge_id: int
+    f1_hz: float | None
+    f1_standard_error_hz: float | None
+    f1_quality_db: float | None
+    f1_reason: str | None
+
+
+Result = AnalysedPassage | HeldPassage
 
 
 @dataclass(frozen=True)
@@ -156,48 +183,66 @@ def window_f1_sums(results: Sequence[AnalysedPassage]) -> WindowF1Sums:
     return columns
 
 
+def _passage_result(r: Result) -> PassageResult:
+    if isinstance(r, HeldPassage):
+        return PassageResult(
+            r.passage_id,
+            None,
+            None,
+            None,
+            None,
+            r.f1_hz,
+            r.f1_standard_error_hz,
+            r.f1_quality_db,
+            r.f1_reason,
+            PassageStatus.AWAITING_F1.value,
+        )
+    return PassageResult(
+        r.passage_id,
+        r.velocity_bin,
+        r.vehicle_class,
+        r.window_start,
+        r.filter_span_samples,
+        r.f1_hz,
+        r.f1_standard_error_hz,
+        r.f1_quality_db,
+        r.f1_reason,
+        daf_reason=r.daf_reason,
+    )
+
+
 def _record_results(
     session: Session,
-    results: Sequence[AnalysedPassage],
+    results: Sequence[Result],
     layouts: dict[int, SensorLayout],
     token: str,
     now: datetime,
     cache: WorkerCache,
 ) -> list[int]:
-    states = share_bridges(session, {r.bridge_id for r in results})
-    mine = finish_passages(
-        session,
-        [
-            PassageResult(
-                r.passage_id,
-                r.velocity_bin,
-                r.vehicle_class,
-                r.window_start,
-                r.filter_span_samples,
-                r.f1_hz,
-                r.f1_standard_error_hz,
-                r.f1_quality_db,
-                r.f1_reason,
-                r.daf_reason,
-            )
-            for r in results
-        ],
-        token,
-        now,
-    )
-    results = [r for r in results if r.passage_id in mine]
-    if not results:
-        return []
+    # A batch that may fix a bridge's estimated f1 updates its row: lock exclusively then.
+    estimating = {r.bridge_id for r in results if isinstance(r, HeldPassage)}
+    states = share_bridges(session, {r.bridge_id for r in results}, exclusive=bool(estimating))
+    mine = finish_passages(session, [_passage_result(r) for r in results], token, now)
+    written = [r.passage_id for r in results if r.passage_id in mine]
+    # The estimate of a bridge that held passages may now be stable; if so, the passages held
+    # for it go back to the queue, to be processed in full with it.
+    for bridge_id in sorted(
+        {r.bridge_id for r in results if isinstance(r, HeldPassage) and r.passage_id in mine}
+    ):
+        settle_f1_estimate(session, bridge_id, now, f1_in_use_hz=states[bridge_id].f1_hz)
+    processed = [r for r in results if isinstance(r, AnalysedPassage) and r.passage_id in mine]
+    if not processed:
+        return written
     by_bridge: dict[int, list[AnalysedPassage]] = defaultdict(list)
-    for r in results:
+    for r in processed:
         by_bridge[r.bridge_id].append(r)
     # DAF rows first, all bridges in one statement: they take no lock another writer
     # waits for, so the window locks below are held for as short a time as possible.
     insert_dafs(
         session,
-        np.repeat([r.passage_id for r in results], [len(r.sensor_ids) for r in results]),
-        np.concatenate([r.sensor_ids for r in results]),
-        np.concatenate([r.dafs for r in results]),
+        np.repeat([r.passage_id for r in processed], [len(r.sensor_ids) for r in processed]),
+        np.concatenate([r.sensor_ids for r in processed]),
+        np.concatenate([r.dafs for r in processed]),
     )
     for bridge_id in sorted(by_bridge):
         rows = by_bridge[bridge_id]
@@ -210,12 +255,12 @@ def _record_results(
         refresh_for_state(
             session, states[bridge_id], layouts[bridge_id], [s for s, _ in windows], now, cache.bins
         )
-    return [r.passage_id for r in results]
+    return written
 
 
 def record_batch(
     session: Session,
-    analysed: Sequence[AnalysedPassage],
+    analysed: Sequence[Result],
     failures: Sequence[Failure],
     *,
     token: str,

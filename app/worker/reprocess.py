@@ -1,6 +1,7 @@
 """Re-processing: rebuild every derived row of a bridge from its raw traces.
 
-Used when the bridge's first frequency changes (the filter span depends on it), or
+Used when the bridge's first frequency or its pre-filter cut-off changes (the filter span and
+the filtered record depend on them), or
 to check that the stored numbers are what the raw data says. Safe while other
 workers run and vendors push: the reset locks the bridge row exclusively (workers
 wait at their share lock), passages are re-queued and processed by whichever
@@ -20,7 +21,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.clock import utc_now
 from app.config import Settings
 from app.db.engine import unit_of_work
-from app.db.models import Bridge, PassageStatus
+from app.db.models import Bridge, F1Source, PassageStatus
 from app.db.repositories.derived import baselines_of_bridge, reset_bridge, status_counts, stored_di
 from app.db.repositories.queue import count_unfinished
 from app.db.repositories.windows import lock_bridge_and_windows
@@ -75,7 +76,23 @@ def _reset(session: Session, bridge_id: int, f1_hz: float | None) -> tuple[dict,
     if f1_hz is not None:
         if not (math.isfinite(f1_hz) and 0.1 <= f1_hz <= 100):
             raise InvalidInput("f1_hz must be between 0.1 and 100 Hz.")
+        if bridge.prefilter_cutoff_hz is not None and f1_hz >= bridge.prefilter_cutoff_hz:
+            # The same rule as registration: a low-pass at or under f1 removes the dynamic part.
+            raise InvalidInput(
+                f"f1_hz must stay under the bridge's pre-filter cut-off of {bridge.prefilter_cutoff_hz:g} Hz; "
+                "change the cut-off first (PATCH /v1/bridges/{id})."
+            )
+        # Given by the operator: registered from now on, also on a bridge that was estimating
+        # its own (its held passages are re-queued below with all the others).
         bridge.f1_hz = f1_hz
+        bridge.f1_source = F1Source.REGISTERED
+        bridge.f1_since = utc_now()
+        bridge.f1_estimate_standard_error_hz = None
+        bridge.f1_estimate_count = None
+    # Every passage is re-queued below and will be processed with the bridge's current
+    # pre-filter cut-off (read at claim), so the derived data no longer mix cut-offs; a PATCH
+    # of the cut-off from now on marks it again.
+    bridge.prefilter_changed_at = None
     before = stored_di(session, bridge_id)
     return before, reset_bridge(session, bridge_id)
 

@@ -12,7 +12,7 @@ import json
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
-from typing import Any, cast
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 from sqlalchemy import Integer, Table, bindparam, delete, func, literal_column, null, select, text, update
@@ -39,6 +39,7 @@ class BridgeState:
     min_passages_per_bin: int
     min_dynamic_increment: float
     version: int | None
+    f1_hz: float | None = None  # None while the bridge estimates its f1 (f1_source 'estimating')
 
 
 @dataclass(frozen=True)
@@ -81,7 +82,9 @@ def _insert(session: Session) -> Any:
 ASYNC_COMMIT = func.set_config("synchronous_commit", "off", True)
 
 
-def share_bridges(session: Session, bridge_ids: Iterable[int]) -> dict[int, BridgeState]:
+def share_bridges(
+    session: Session, bridge_ids: Iterable[int], *, exclusive: bool = False
+) -> dict[int, BridgeState]:
     """Hold the bridges' rows in share mode for this transaction (workers' first lock).
 
     Every writer locks in one order, bridge -> passages -> windows: workers share the
@@ -92,6 +95,11 @@ def share_bridges(session: Session, bridge_ids: Iterable[int]) -> dict[int, Brid
     sees, a concurrent activation), so its active baseline is the one to use.
     On PostgreSQL the same statement makes the transaction commit asynchronously
     (`ASYNC_COMMIT`).
+
+    ``exclusive`` takes the rows FOR NO KEY UPDATE instead (still in id order), for a batch
+    that may fix a bridge's estimated f1: that write updates the bridge row, and two workers
+    that both held it in share mode would deadlock upgrading. Only batches holding passages
+    of a bridge that is still estimating its f1 ask for it (its first few dozen passages).
     """
     b = Bridge
     postgres = is_postgresql(session)
@@ -103,13 +111,14 @@ def share_bridges(session: Session, bridge_ids: Iterable[int]) -> dict[int, Brid
             b.min_passages_per_bin,
             b.min_dynamic_increment,
             version,
+            b.f1_hz,
             *([ASYNC_COMMIT] if postgres else []),
         )
         .where(b.id.in_(sorted(set(bridge_ids))))
         .order_by(b.id)
-        .with_for_update(read=True)
+        .with_for_update(read=not exclusive, key_share=exclusive)
     ).all()
-    return {row[0]: BridgeState(row[0], row[1], row[2], row[3], row[4]) for row in rows}
+    return {row[0]: BridgeState(row[0], row[1], row[2], row[3], row[4], row[5]) for row in rows}
 
 
 def lock_bridge_and_windows(session: Session, bridge_id: int) -> list[datetime]:
@@ -539,6 +548,37 @@ def window_starts_of(session: Session, bridge_id: int) -> list[datetime]:
     )
 
 
+class StoredWindow(NamedTuple):
+    """The stored columns of a window that its API view reads.
+
+    A named tuple, not the result row: SQLAlchemy's row attribute access (by key lookup)
+    cost more than everything else done per window of a year's page.
+    """
+
+    window_start: datetime
+    window_end: datetime
+    di_percent: float | None
+    di_by_group_percent: dict[str, float | None] | None
+    n_passages: int
+    n_bins: int
+    n_cells: int
+    coverage: float | None
+    baseline_id: int | None
+    di_noise_floor_percent: float | None
+    damage_score: float | None
+    damage_score_p_value: float | None
+    damage_score_by_group: dict[str, float | None] | None
+    f1_count: int | None
+    f1_sum_weight_per_hz2: float | None
+    f1_sum_weighted_per_hz: float | None
+    f1_sum_weighted_sq: float | None
+    temperature_count: int | None
+    temperature_sum_c: float | None
+
+
+_STORED_WINDOW_COLUMNS = tuple(cast(Table, DamageWindow.__table__).c[name] for name in StoredWindow._fields)
+
+
 def windows_between(
     session: Session,
     bridge_id: int,
@@ -547,21 +587,21 @@ def windows_between(
     limit: int,
     *,
     from_start: bool = False,
-) -> list[Any]:
+) -> list[StoredWindow]:
     """Windows overlapping [start, end) by start; with ``from_start``, those starting at or after ``start``.
 
-    Read-only rows with `DamageWindow`'s columns as attributes, not ORM objects: a page
-    is up to a year of windows, and building and tracking an ORM object per row was
-    half the cost of GET damage-index.
+    The columns a view needs, not ORM objects: a page is up to a year of windows, and
+    building and tracking an ORM object per row was half the cost of GET damage-index.
     """
-    stmt = select(*cast(Table, DamageWindow.__table__).c).where(DamageWindow.bridge_id == bridge_id)
+    stmt = select(*_STORED_WINDOW_COLUMNS).where(DamageWindow.bridge_id == bridge_id)
     if start is not None:
         stmt = stmt.where(
             DamageWindow.window_start >= start if from_start else DamageWindow.window_end > start
         )
     if end is not None:
         stmt = stmt.where(DamageWindow.window_start < end)
-    return list(session.execute(stmt.order_by(DamageWindow.window_start).limit(limit)))
+    rows = session.execute(stmt.order_by(DamageWindow.window_start).limit(limit))
+    return [StoredWindow._make(row) for row in rows]
 
 
 def delete_derived_windows(session: Session, bridge_id: int) -> None:
@@ -573,6 +613,7 @@ __all__ = [
     "AccumulatorArrays",
     "BridgeState",
     "CellArrays",
+    "StoredWindow",
     "WindowDi",
     "WindowF1Sums",
     "accumulator_arrays",
