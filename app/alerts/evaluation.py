@@ -8,8 +8,11 @@ commit with the window update or not at all: a crash cannot lose a transition.
 :func:`tick` runs periodically (the delivery loop calls it): it is the only path that
 enters or leaves no_data, since inside a worker's transaction the batch being written is
 not yet marked processed and freshness cannot be judged there; and the only one that
-judges the rejected share (rejections change no window). A window update thus costs two
-queries per bridge and batch: the rule rows (locked) and the newest windows.
+judges the rejected share (rejections change no window).
+
+A window update costs two queries per bridge and batch, read as columns, not ORM rows:
+the rules (locked, with their bridge's name and active baseline's calibration) and then,
+if there are any, the newest windows. Nothing is written unless a rule changes state.
 """
 
 from __future__ import annotations
@@ -20,15 +23,15 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any
 
-from sqlalchemy.orm import Session, lazyload
+from sqlalchemy.orm import Session
 
-from app.alerts.indicators import indicator_value, score_threshold_of
+from app.alerts.indicators import indicator_value, score_threshold_for
 from app.alerts.rules import Observation, State, Thresholds, Transition, step
 from app.alerts.signing import new_message_id
-from app.db.models import AlertEvent, AlertRule, Bridge, DamageWindow, WebhookDelivery
+from app.db.models import Bridge, DamageWindow
 from app.db.repositories import alerts as repo
 from app.db.repositories import webhooks as webhook_repo
-from app.db.repositories.baselines import get_baseline
+from app.db.repositories.alerts import RuleToEvaluate, WindowValues
 
 #: Windows read past the longest tail, for ones that do not count (coverage or value
 #: missing); a rule whose newest ``for_windows + 8`` windows hold fewer counting ones sees
@@ -43,10 +46,21 @@ class Tail:
     """The newest counting windows of a rule, oldest first."""
 
     values: list[float]
-    newest: DamageWindow | None
+    newest: WindowValues | None
 
 
-def newest_windows(session: Session, bridge_id: int, rules: Sequence[AlertRule]) -> list[DamageWindow]:
+@dataclass(frozen=True)
+class RecordedEvent:
+    """An alert event as written (the row is `app.db.models.AlertEvent`)."""
+
+    id: int
+    rule_id: int
+    from_state: str
+    to_state: str
+    notified: bool
+
+
+def newest_windows(session: Session, bridge_id: int, rules: Sequence[RuleToEvaluate]) -> list[WindowValues]:
     """The newest windows any of ``rules`` may count, newest first (one read for all rules)."""
     return repo.newest_windows(
         session,
@@ -56,10 +70,10 @@ def newest_windows(session: Session, bridge_id: int, rules: Sequence[AlertRule])
     )
 
 
-def tail_of(rule: AlertRule, newest_first: Sequence[DamageWindow]) -> Tail:
+def tail_of(rule: RuleToEvaluate, newest_first: Sequence[WindowValues]) -> Tail:
     """The rule's counting windows among ``newest_first``: the newest ``for_windows``."""
     values: list[float] = []
-    newest: DamageWindow | None = None
+    newest: WindowValues | None = None
     for window in newest_first:
         value = indicator_value(window, rule.indicator, rule.sensor_group)
         if (
@@ -75,7 +89,7 @@ def tail_of(rule: AlertRule, newest_first: Sequence[DamageWindow]) -> Tail:
     return Tail(values[::-1], newest)
 
 
-def thresholds_of(rule: AlertRule, auto_threshold: float | None = None) -> Thresholds | None:
+def thresholds_of(rule: RuleToEvaluate, auto_threshold: float | None = None) -> Thresholds | None:
     """The rule's numbers; an ``auto`` rule's trigger is the active baseline's calibrated
     score threshold (``auto_threshold``), None while there is none."""
     if rule.threshold_auto:
@@ -87,6 +101,13 @@ def thresholds_of(rule: AlertRule, auto_threshold: float | None = None) -> Thres
         return None
     clear = rule.clear_threshold if rule.clear_threshold is not None else rule.trigger_threshold
     return Thresholds(rule.trigger_threshold, clear, rule.for_windows)
+
+
+def auto_threshold_of(rule: RuleToEvaluate) -> float | None:
+    """The active baseline's calibrated damage-score threshold (``threshold: "auto"``)."""
+    return score_threshold_for(
+        rule.baseline_pseudo_windows, rule.baseline_false_alarms_per_year, rule.window_s
+    )
 
 
 class _Rejections:
@@ -104,7 +125,7 @@ class _Rejections:
         total = processed + rejected
         return (rejected / total if total else None), total
 
-    def over(self, rule: AlertRule) -> tuple[bool, float | None]:
+    def over(self, rule: RuleToEvaluate) -> tuple[bool, float | None]:
         share, total = self.share(rule.rejected_lookback_s)
         return (
             share is not None and total >= MIN_FINISHED_FOR_ERROR and share > rule.max_rejected_share
@@ -113,7 +134,7 @@ class _Rejections:
 
 def on_windows_changed(
     session: Session, bridge: Bridge, windows: Sequence[DamageWindow], now: datetime
-) -> list[AlertEvent]:
+) -> list[RecordedEvent]:
     """Evaluate the bridge's rules after ``windows`` changed; write events and outbox rows.
 
     Runs in the caller's transaction (never commits). The caller holds the window locks;
@@ -121,45 +142,40 @@ def on_windows_changed(
     """
     if not windows:
         return []
-    return _evaluate_rules(session, bridge, now)
+    return _evaluate_rules(session, bridge.id, now)
 
 
-def _evaluate_rules(session: Session, bridge: Bridge, now: datetime) -> list[AlertEvent]:
-    session.flush()  # the window rows as changed, for the tail query
-    rules = repo.lock_enabled_rules(session, bridge.id)
+def on_windows_recomputed(
+    session: Session, bridge_id: int, window_starts: Sequence[datetime], now: datetime
+) -> list[RecordedEvent]:
+    """`on_windows_changed` for callers that hold window starts, not rows (the worker's path)."""
+    if not window_starts:
+        return []
+    return _evaluate_rules(session, bridge_id, now)
+
+
+def _evaluate_rules(session: Session, bridge_id: int, now: datetime) -> list[RecordedEvent]:
+    session.flush()  # window rows changed through the ORM, for the tail query
+    # The lock first, the windows in the next statement: a statement reads what was
+    # committed when it began, so the windows read after waiting for another evaluator's
+    # lock include that evaluator's windows (the two cannot both miss each other's).
+    rules = repo.lock_enabled_rules(session, bridge_id)
     if not rules:
         return []
-    recent = newest_windows(session, bridge.id, rules)
+    recent = newest_windows(session, bridge_id, rules)
     events = []
     for rule in rules:
-        event = _evaluate(session, bridge, rule, tail_of(rule, recent), now, no_data=None, error=None)
+        event = _evaluate(session, rule, tail_of(rule, recent), now, no_data=None, error=None)
         if event is not None:
             events.append(event)
     return events
 
 
-def on_windows_recomputed(
-    session: Session, bridge_id: int, window_starts: Sequence[datetime], now: datetime
-) -> list[AlertEvent]:
-    """`on_windows_changed` for callers that hold window starts, not rows (the worker's path)."""
-    if not window_starts:
-        return []
-    # Lazily: the worker's path never needs the bridge's sensors, and their selectin load was a
-    # second query on every batch (bench/bench_alerts.py).
-    bridge = session.get(Bridge, bridge_id, options=[lazyload(Bridge.sensors)])
-    if bridge is None:
-        return []
-    return _evaluate_rules(session, bridge, now)
-
-
-def tick(session: Session, now: datetime) -> list[AlertEvent]:
+def tick(session: Session, now: datetime) -> list[RecordedEvent]:
     """The periodic evaluation: no_data (and its end), the rejected share, for every bridge."""
     session.flush()
-    events: list[AlertEvent] = []
+    events: list[RecordedEvent] = []
     for bridge_id in repo.bridges_with_enabled_rules(session):
-        bridge = session.get(Bridge, bridge_id)
-        if bridge is None:
-            continue
         rules = repo.lock_enabled_rules(session, bridge_id)
         if not rules:
             continue
@@ -172,7 +188,6 @@ def tick(session: Session, now: datetime) -> list[AlertEvent]:
             error, share = rejections.over(rule)
             event = _evaluate(
                 session,
-                bridge,
                 rule,
                 tail_of(rule, recent),
                 now,
@@ -186,17 +201,9 @@ def tick(session: Session, now: datetime) -> list[AlertEvent]:
     return events
 
 
-def _auto_threshold(session: Session, bridge: Bridge) -> float | None:
-    """The active baseline's calibrated damage-score threshold (``threshold: "auto"``)."""
-    if bridge.active_baseline_id is None:
-        return None
-    return score_threshold_of(get_baseline(session, bridge.active_baseline_id), bridge.window_s)
-
-
 def _evaluate(
     session: Session,
-    bridge: Bridge,
-    rule: AlertRule,
+    rule: RuleToEvaluate,
     tail: Tail,
     now: datetime,
     *,
@@ -204,8 +211,8 @@ def _evaluate(
     error: bool | None,
     rejected_share: float | None = None,
     last_processed_at: datetime | None = None,
-) -> AlertEvent | None:
-    thresholds = thresholds_of(rule, _auto_threshold(session, bridge) if rule.threshold_auto else None)
+) -> RecordedEvent | None:
+    thresholds = thresholds_of(rule, auto_threshold_of(rule) if rule.threshold_auto else None)
     if thresholds is None:
         return None
     state, transition = step(
@@ -215,12 +222,11 @@ def _evaluate(
         # Nothing is written: an UPDATE of every rule on every batch would cost more than
         # the evaluation itself (bench/bench_alerts.py).
         return None
-    rule.state = state.value
-    rule.state_since = now
-    rule.evaluated_at = now
+    new_state: dict[str, Any] = {"state": state.value, "state_since": now, "evaluated_at": now}
     if tail.newest is not None:
-        rule.last_value = tail.values[-1]
-        rule.last_window_start = tail.newest.window_start
+        new_state["last_value"] = tail.values[-1]
+        new_state["last_window_start"] = tail.newest.window_start
+    repo.set_rule_state(session, rule.id, new_state)
     details: dict[str, Any] = {
         "tail": tail.values,
         "for_windows": rule.for_windows,
@@ -230,82 +236,85 @@ def _evaluate(
     }
     if last_processed_at is not None:
         details["last_processed_at"] = _iso(last_processed_at)
-    return record_transition(session, bridge, rule, transition, tail, thresholds, details, now)
+    return record_transition(session, rule, transition, tail, thresholds, details, now)
 
 
 def record_transition(
     session: Session,
-    bridge: Bridge,
-    rule: AlertRule,
+    rule: RuleToEvaluate,
     transition: Transition,
     tail: Tail,
     thresholds: Thresholds,
     details: dict[str, Any],
     now: datetime,
-) -> AlertEvent:
+) -> RecordedEvent:
     """Store the event and, for a notified state, one outbox row per enabled endpoint."""
     threshold = thresholds.clear if transition.to_state is State.RESOLVED else thresholds.trigger
     window = tail.newest
-    event = AlertEvent(
-        bridge_id=bridge.id,
-        rule_id=rule.id,
-        from_state=transition.from_state.value,
-        to_state=transition.to_state.value,
-        occurred_at=now,
-        indicator=rule.indicator,
-        value=tail.values[-1] if tail.values else None,
-        threshold=threshold,
-        window_start=window.window_start if window is not None else None,
-        window_end=window.window_end if window is not None else None,
-        details=details,
-        notified=transition.notified,
-    )
-    repo.add(session, event)
+    event = {
+        "bridge_id": rule.bridge_id,
+        "rule_id": rule.id,
+        "from_state": transition.from_state.value,
+        "to_state": transition.to_state.value,
+        "occurred_at": now,
+        "indicator": rule.indicator,
+        "value": tail.values[-1] if tail.values else None,
+        "threshold": threshold,
+        "window_start": window.window_start if window is not None else None,
+        "window_end": window.window_end if window is not None else None,
+        "details": details,
+        "notified": transition.notified,
+    }
+    event_id = repo.insert_event(session, event)
     if transition.notified:
-        endpoints = [
-            e for e in webhook_repo.endpoints_by_ids(session, bridge.id, rule.endpoint_ids) if e.enabled
-        ]
-        body = alert_payload(bridge, rule, event, window)
-        webhook_repo.add_all(
+        endpoint_ids = webhook_repo.enabled_endpoint_ids(session, rule.bridge_id, rule.endpoint_ids)
+        body = alert_payload(rule, event_id, event, window)
+        webhook_repo.insert_deliveries(
             session,
             [
-                WebhookDelivery(
-                    endpoint_id=endpoint.id,
-                    event_id=event.id,
-                    message_id=new_message_id(),
-                    event_type=f"alert.{event.to_state}",
-                    payload=body,
-                    status="pending",
-                    attempts=0,
-                    next_attempt_at=now,
-                    created_at=now,
-                )
-                for endpoint in endpoints
+                {
+                    "endpoint_id": endpoint_id,
+                    "event_id": event_id,
+                    "message_id": new_message_id(),
+                    "event_type": f"alert.{transition.to_state.value}",
+                    "payload": body,
+                    "status": "pending",
+                    "attempts": 0,
+                    "next_attempt_at": now,
+                    "created_at": now,
+                }
+                for endpoint_id in endpoint_ids
             ],
         )
-    return event
+    return RecordedEvent(
+        event_id, rule.id, transition.from_state.value, transition.to_state.value, transition.notified
+    )
 
 
 def _iso(moment: datetime | None) -> str | None:
     return moment.isoformat().replace("+00:00", "Z") if moment is not None else None
 
 
-def alert_payload(bridge: Bridge, rule: AlertRule, event: AlertEvent, window: DamageWindow | None) -> str:
-    """The webhook body (Standard Webhooks shape: type, timestamp, data); links are API paths."""
-    base = f"/v1/bridges/{bridge.id}"
+def alert_payload(
+    rule: RuleToEvaluate, event_id: int, event: dict[str, Any], window: WindowValues | None
+) -> str:
+    """The webhook body (Standard Webhooks shape: type, timestamp, data); links are API paths.
+
+    ``event``: the event's columns as written."""
+    base = f"/v1/bridges/{rule.bridge_id}"
     data = {
-        "event_id": event.id,
-        "bridge": {"id": bridge.id, "name": bridge.name},
+        "event_id": event_id,
+        "bridge": {"id": rule.bridge_id, "name": rule.bridge_name},
         "rule": {
             "id": rule.id,
             "name": rule.name,
             "indicator": rule.indicator,
             "sensor_group": rule.sensor_group,
         },
-        "state": event.to_state,
-        "previous_state": event.from_state,
-        "value": event.value,
-        "threshold": event.threshold,
+        "state": event["to_state"],
+        "previous_state": event["from_state"],
+        "value": event["value"],
+        "threshold": event["threshold"],
         "window": None
         if window is None
         else {
@@ -323,6 +332,6 @@ def alert_payload(bridge: Bridge, rule: AlertRule, event: AlertEvent, window: Da
         },
     }
     return json.dumps(
-        {"type": f"alert.{event.to_state}", "timestamp": _iso(event.occurred_at), "data": data},
+        {"type": f"alert.{event['to_state']}", "timestamp": _iso(event["occurred_at"]), "data": data},
         separators=(",", ":"),
     )

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+import time
 from datetime import timedelta
 
 import pytest
@@ -160,3 +162,61 @@ def test_rejected_share_over_the_maximum_is_an_error_that_never_resolves_meanwhi
             .details["rejected_share"]
             == 0.5
         )
+
+
+def test_two_evaluators_of_one_bridge_cannot_both_miss_each_others_windows(postgres_url) -> None:
+    """Two transactions update different windows of one bridge, each alone under the trigger
+    for two windows; together over. The second evaluator must wait for the first's rule lock,
+    then read the windows after it committed: it sees both and fires. Without the lock it
+    would see only its own window and stop at pending (checked by removing it)."""
+    from app.db.engine import build_engine, session_factory
+
+    engine = build_engine(postgres_url)
+    factory = session_factory(engine)
+    try:
+        with unit_of_work(factory) as session:
+            bridge = make_bridge(session)
+            rule_id = _rule(session, bridge, [], for_windows=2).id
+            _window(session, bridge, 0, 1.0)
+            _window(session, bridge, 1, 1.0)
+            bridge_id = bridge.id
+        first_evaluated, second_started, release = threading.Event(), threading.Event(), threading.Event()
+        results: dict[str, list[str]] = {}
+        errors: list[BaseException] = []
+
+        def evaluate(name: str, day: int, value: float, before: threading.Event | None) -> None:
+            try:
+                if before is not None:
+                    assert before.wait(10)
+                with unit_of_work(factory) as session:
+                    bridge = session.get(Bridge, bridge_id)
+                    window = _window(session, bridge, day, value)
+                    if name == "second":
+                        second_started.set()
+                    results[name] = [
+                        e.to_state for e in on_windows_changed(session, bridge, [window], utc_now())
+                    ]
+                    if name == "first":
+                        first_evaluated.set()
+                        assert release.wait(10)  # hold the rule lock, uncommitted
+            except BaseException as exc:
+                errors.append(exc)
+                first_evaluated.set()
+
+        first = threading.Thread(target=evaluate, args=("first", 0, 20.0, None))
+        second = threading.Thread(target=evaluate, args=("second", 1, 30.0, first_evaluated))
+        first.start()
+        second.start()
+        assert second_started.wait(10)
+        time.sleep(0.5)  # the second reaches the rule lock and waits there
+        assert "second" not in results  # still waiting for the first's lock
+        release.set()
+        first.join(10)
+        second.join(10)
+        assert not errors and not first.is_alive() and not second.is_alive()
+        # The first saw [20, 1]: the newest window under the trigger, no transition.
+        assert results == {"first": [], "second": ["firing"]}
+        with unit_of_work(factory, read_only=True) as session:
+            assert _states(session, rule_id) == ["firing"]
+    finally:
+        engine.dispose()

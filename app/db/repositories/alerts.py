@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
 from datetime import datetime
+from typing import Any, NamedTuple, cast
 
-from sqlalchemy import func, select
+from sqlalchemy import Table, bindparam, func, insert, select, update
+from sqlalchemy.engine import CursorResult
 from sqlalchemy.orm import Session
 
-from app.db.models import AlertEvent, AlertRule, DamageWindow, Passage
+from app.db.models import AlertEvent, AlertRule, Baseline, Bridge, DamageWindow, Passage
 
 
 def add(session: Session, row: AlertRule | AlertEvent) -> None:
@@ -45,22 +48,75 @@ def delete_rule(session: Session, rule: AlertRule) -> None:
     session.flush()
 
 
-def lock_enabled_rules(session: Session, bridge_id: int) -> list[AlertRule]:
+_rules = cast(Table, AlertRule.__table__)
+_bridges = cast(Table, Bridge.__table__)
+_baselines = cast(Table, Baseline.__table__)
+_windows = cast(Table, DamageWindow.__table__)
+_events = cast(Table, AlertEvent.__table__)
+
+
+@dataclass(frozen=True)
+class RuleToEvaluate:
+    """An enabled rule as its evaluation reads it, with what it needs of its bridge and of the
+    bridge's active baseline (the calibration behind ``threshold: "auto"``; None without one)."""
+
+    id: int
+    bridge_id: int
+    name: str
+    indicator: str
+    sensor_group: str | None
+    threshold_auto: bool
+    trigger_threshold: float | None
+    clear_threshold: float | None
+    for_windows: int
+    min_coverage: float
+    min_passages: int
+    no_data_after_s: int
+    max_rejected_share: float
+    rejected_lookback_s: int
+    endpoint_ids: list[int]
+    state: str
+    created_at: datetime
+    bridge_name: str
+    window_s: int
+    baseline_pseudo_windows: int | None
+    baseline_false_alarms_per_year: float | None
+
+
+# Built once: the evaluation runs it on every worker batch, and building and caching a
+# statement per call is a measurable share of its cost (bench/bench_alerts.py).
+# Columns, not ORM rows: a Core row costs a tenth of an entity (and needs no identity map).
+# FOR UPDATE OF the rules only: the bridge row is shared by every worker of the bridge.
+_LOCK_RULES = (
+    select(
+        *(_rules.c[f.name] for f in fields(RuleToEvaluate) if f.name in _rules.c),  # in field order
+        _bridges.c.name.label("bridge_name"),
+        _bridges.c.window_s,
+        _baselines.c.score_n_pseudo_windows.label("baseline_pseudo_windows"),
+        _baselines.c.false_alarms_per_year.label("baseline_false_alarms_per_year"),
+    )
+    .select_from(
+        _rules.join(_bridges, _bridges.c.id == _rules.c.bridge_id).outerjoin(
+            _baselines, _baselines.c.id == _bridges.c.active_baseline_id
+        )
+    )
+    .where(_rules.c.bridge_id == bindparam("bridge_id"), _rules.c.enabled.is_(True))
+    .order_by(_rules.c.id)
+    .with_for_update(of=_rules)
+)
+
+
+def lock_enabled_rules(session: Session, bridge_id: int) -> list[RuleToEvaluate]:
     """The bridge's enabled rules, locked in id order (one evaluator at a time per rule).
 
     Taken after the window locks (bridge -> passages -> windows -> rules), the one order
     every writer uses, so two workers on one bridge queue here instead of deadlocking.
-    ``populate_existing``: the state must be the committed one, not a stale copy.
+    A locking read returns the latest committed state, also after waiting for another
+    evaluator; the caller must read the windows in a later statement, whose snapshot then
+    includes what that evaluator committed.
     """
-    return list(
-        session.scalars(
-            select(AlertRule)
-            .where(AlertRule.bridge_id == bridge_id, AlertRule.enabled.is_(True))
-            .order_by(AlertRule.id)
-            .with_for_update()
-            .execution_options(populate_existing=True)
-        )
-    )
+    rows = session.execute(_LOCK_RULES, {"bridge_id": bridge_id})
+    return [RuleToEvaluate(*cast(tuple[Any, ...], row)) for row in rows]
 
 
 def bridges_with_enabled_rules(session: Session) -> list[int]:
@@ -74,19 +130,53 @@ def bridges_with_enabled_rules(session: Session) -> list[int]:
     )
 
 
-def newest_windows(session: Session, bridge_id: int, min_passages: int, limit: int) -> list[DamageWindow]:
+class WindowValues(NamedTuple):
+    """What rule evaluation reads of a window."""
+
+    window_start: datetime
+    window_end: datetime
+    n_passages: int
+    coverage: float | None
+    di_percent: float | None
+    di_by_group_percent: dict[str, float | None] | None
+    damage_score: float | None
+
+
+_NEWEST_WINDOWS = (
+    select(*(_windows.c[name] for name in WindowValues._fields))
+    .where(_windows.c.bridge_id == bindparam("bridge_id"), _windows.c.n_passages >= bindparam("min_passages"))
+    .order_by(_windows.c.window_start.desc())
+    .limit(bindparam("limit"))
+)
+
+
+def newest_windows(session: Session, bridge_id: int, min_passages: int, limit: int) -> list[WindowValues]:
     """The bridge's newest windows with at least ``min_passages``, newest first.
 
     The caller filters further (coverage, indicator present); ``limit`` bounds the read.
     """
-    return list(
-        session.scalars(
-            select(DamageWindow)
-            .where(DamageWindow.bridge_id == bridge_id, DamageWindow.n_passages >= min_passages)
-            .order_by(DamageWindow.window_start.desc())
-            .limit(limit)
-        )
+    rows = session.execute(
+        _NEWEST_WINDOWS, {"bridge_id": bridge_id, "min_passages": min_passages, "limit": limit}
     )
+    return [WindowValues(*row) for row in rows]
+
+
+def set_rule_state(session: Session, rule_id: int, values: Mapping[str, Any]) -> None:
+    """Store a rule's new state (one UPDATE; a loaded `AlertRule` of the session is kept in step)."""
+    session.execute(
+        update(AlertRule)
+        .where(AlertRule.id == rule_id)
+        .values(**values)
+        .execution_options(synchronize_session="evaluate")
+    )
+
+
+def insert_event(session: Session, values: Mapping[str, Any]) -> int:
+    """Store an alert event (``values``: its columns); return its id."""
+    result = cast(CursorResult[Any], session.execute(insert(_events).values(**values)))
+    key = result.inserted_primary_key
+    assert key is not None  # an INSERT of one row
+    return int(key[0])
 
 
 def last_processed_at(session: Session, bridge_id: int) -> datetime | None:

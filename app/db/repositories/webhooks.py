@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from datetime import datetime, timedelta
+from typing import Any, cast
 
-from sqlalchemy import exists, or_, select, update
+from sqlalchemy import Table, exists, insert, or_, select, update
 from sqlalchemy.orm import Session
 
 from app.db.models import WebhookAttempt, WebhookDelivery, WebhookEndpoint
@@ -50,6 +51,26 @@ def endpoints_by_ids(session: Session, bridge_id: int, ids: Sequence[int]) -> li
             .order_by(WebhookEndpoint.id)
         )
     )
+
+
+def enabled_endpoint_ids(session: Session, bridge_id: int, ids: Sequence[int]) -> list[int]:
+    """Which of ``ids`` are enabled endpoints of the bridge, in id order."""
+    if not ids:
+        return []
+    e = cast(Table, WebhookEndpoint.__table__).c
+    return list(
+        session.scalars(
+            select(e.id)
+            .where(e.bridge_id == bridge_id, e.id.in_(list(ids)), e.enabled.is_(True))
+            .order_by(e.id)
+        )
+    )
+
+
+def insert_deliveries(session: Session, rows: Sequence[dict[str, Any]]) -> None:
+    """Write outbox rows (``rows``: their columns), in one statement."""
+    if rows:
+        session.execute(insert(cast(Table, WebhookDelivery.__table__)), list(rows))
 
 
 def delete_endpoint(session: Session, endpoint: WebhookEndpoint) -> None:
