@@ -10,9 +10,10 @@ enters or leaves no_data, since inside a worker's transaction the batch being wr
 not yet marked processed and freshness cannot be judged there; and the only one that
 judges the rejected share (rejections change no window).
 
-A window update costs two queries per bridge and batch, read as columns, not ORM rows:
-the rules (locked, with their bridge's name and active baseline's calibration) and then,
-if there are any, the newest windows. Nothing is written unless a rule changes state.
+A window update costs one round trip per bridge and batch: two statements pipelined, the
+rules (locked, with their bridge's name and active baseline's calibration) and then the
+newest windows they may count, read as columns, not ORM rows. Nothing is written unless a
+rule changes state.
 """
 
 from __future__ import annotations
@@ -58,16 +59,6 @@ class RecordedEvent:
     from_state: str
     to_state: str
     notified: bool
-
-
-def newest_windows(session: Session, bridge_id: int, rules: Sequence[RuleToEvaluate]) -> list[WindowValues]:
-    """The newest windows any of ``rules`` may count, newest first (one read for all rules)."""
-    return repo.newest_windows(
-        session,
-        bridge_id,
-        min(rule.min_passages for rule in rules),
-        max(rule.for_windows for rule in rules) + TAIL_SLACK_WINDOWS,
-    )
 
 
 def tail_of(rule: RuleToEvaluate, newest_first: Sequence[WindowValues]) -> Tail:
@@ -156,13 +147,10 @@ def on_windows_recomputed(
 
 def _evaluate_rules(session: Session, bridge_id: int, now: datetime) -> list[RecordedEvent]:
     session.flush()  # window rows changed through the ORM, for the tail query
-    # The lock first, the windows in the next statement: a statement reads what was
-    # committed when it began, so the windows read after waiting for another evaluator's
-    # lock include that evaluator's windows (the two cannot both miss each other's).
-    rules = repo.lock_enabled_rules(session, bridge_id)
-    if not rules:
-        return []
-    recent = newest_windows(session, bridge_id, rules)
+    # The lock first, the windows in the next statement (sent with it): a statement reads
+    # what was committed when it began, so the windows read after waiting for another
+    # evaluator's lock include that evaluator's windows (the two cannot both miss each other's).
+    rules, recent = repo.lock_rules_and_read_windows(session, bridge_id, TAIL_SLACK_WINDOWS)
     events = []
     for rule in rules:
         event = _evaluate(session, rule, tail_of(rule, recent), now, no_data=None, error=None)
@@ -176,10 +164,7 @@ def tick(session: Session, now: datetime) -> list[RecordedEvent]:
     session.flush()
     events: list[RecordedEvent] = []
     for bridge_id in repo.bridges_with_enabled_rules(session):
-        rules = repo.lock_enabled_rules(session, bridge_id)
-        if not rules:
-            continue
-        recent = newest_windows(session, bridge_id, rules)
+        rules, recent = repo.lock_rules_and_read_windows(session, bridge_id, TAIL_SLACK_WINDOWS)
         last = repo.last_processed_at(session, bridge_id)
         rejections = _Rejections(session, bridge_id, now)
         for rule in rules:

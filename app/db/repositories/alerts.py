@@ -12,6 +12,7 @@ from sqlalchemy.engine import CursorResult
 from sqlalchemy.orm import Session
 
 from app.db.models import AlertEvent, AlertRule, Baseline, Bridge, DamageWindow, Passage
+from app.db.repositories.arrays import fetch_all_in_one_round_trip
 
 
 def add(session: Session, row: AlertRule | AlertEvent) -> None:
@@ -83,9 +84,8 @@ class RuleToEvaluate:
     baseline_false_alarms_per_year: float | None
 
 
-# Built once: the evaluation runs it on every worker batch, and building and caching a
-# statement per call is a measurable share of its cost (bench/bench_alerts.py).
-# Columns, not ORM rows: a Core row costs a tenth of an entity (and needs no identity map).
+# Built once, and compiled once (`fetch_all_in_one_round_trip`): it runs on every worker
+# batch. Columns, not ORM rows: measured, an ORM read of the rules costs 0.6 ms, this 0.17.
 # FOR UPDATE OF the rules only: the bridge row is shared by every worker of the bridge.
 _LOCK_RULES = (
     select(
@@ -104,19 +104,6 @@ _LOCK_RULES = (
     .order_by(_rules.c.id)
     .with_for_update(of=_rules)
 )
-
-
-def lock_enabled_rules(session: Session, bridge_id: int) -> list[RuleToEvaluate]:
-    """The bridge's enabled rules, locked in id order (one evaluator at a time per rule).
-
-    Taken after the window locks (bridge -> passages -> windows -> rules), the one order
-    every writer uses, so two workers on one bridge queue here instead of deadlocking.
-    A locking read returns the latest committed state, also after waiting for another
-    evaluator; the caller must read the windows in a later statement, whose snapshot then
-    includes what that evaluator committed.
-    """
-    rows = session.execute(_LOCK_RULES, {"bridge_id": bridge_id})
-    return [RuleToEvaluate(*cast(tuple[Any, ...], row)) for row in rows]
 
 
 def bridges_with_enabled_rules(session: Session) -> list[int]:
@@ -142,23 +129,49 @@ class WindowValues(NamedTuple):
     damage_score: float | None
 
 
-_NEWEST_WINDOWS = (
+def _of_enabled_rules(aggregate: Any) -> Any:
+    return (
+        select(aggregate)
+        .where(_rules.c.bridge_id == bindparam("bridge_id"), _rules.c.enabled.is_(True))
+        .scalar_subquery()
+    )
+
+
+# The windows any enabled rule of the bridge may count: bounded by the rules' own numbers,
+# read in SQL so that this statement can be sent with the rules' lock, not after its answer.
+_NEWEST_WINDOWS_FOR_RULES = (
     select(*(_windows.c[name] for name in WindowValues._fields))
-    .where(_windows.c.bridge_id == bindparam("bridge_id"), _windows.c.n_passages >= bindparam("min_passages"))
+    .where(
+        _windows.c.bridge_id == bindparam("bridge_id"),
+        _windows.c.n_passages >= _of_enabled_rules(func.min(_rules.c.min_passages)),
+    )
     .order_by(_windows.c.window_start.desc())
-    .limit(bindparam("limit"))
+    .limit(_of_enabled_rules(func.max(_rules.c.for_windows) + bindparam("slack_windows")))
 )
 
 
-def newest_windows(session: Session, bridge_id: int, min_passages: int, limit: int) -> list[WindowValues]:
-    """The bridge's newest windows with at least ``min_passages``, newest first.
+def lock_rules_and_read_windows(
+    session: Session, bridge_id: int, slack_windows: int
+) -> tuple[list[RuleToEvaluate], list[WindowValues]]:
+    """The bridge's enabled rules, locked in id order (one evaluator at a time per rule), then
+    the newest windows any of them may count (newest first, at most the longest
+    ``for_windows`` + ``slack_windows``), in one round trip.
 
-    The caller filters further (coverage, indicator present); ``limit`` bounds the read.
+    The lock is taken after the window locks (bridge -> passages -> windows -> rules), the
+    one order every writer uses, so two workers on one bridge queue here instead of
+    deadlocking. A locking read returns the latest committed state of the rules, also after
+    waiting for another evaluator.
+
+    Two statements, the windows' second: its snapshot is taken after the lock was granted,
+    so after waiting for another evaluator it includes the windows that evaluator committed
+    (read in the locking statement, they would be those of before the wait). Pipelined
+    (`fetch_all_in_one_round_trip`), they cost one round trip instead of two.
     """
-    rows = session.execute(
-        _NEWEST_WINDOWS, {"bridge_id": bridge_id, "min_passages": min_passages, "limit": limit}
+    params = {"bridge_id": bridge_id, "slack_windows": slack_windows}
+    rules, windows = fetch_all_in_one_round_trip(
+        session, [(_LOCK_RULES, params), (_NEWEST_WINDOWS_FOR_RULES, params)]
     )
-    return [WindowValues(*row) for row in rows]
+    return [RuleToEvaluate(*row) for row in rules], [WindowValues(*row) for row in windows]
 
 
 def set_rule_state(session: Session, rule_id: int, values: Mapping[str, Any]) -> None:
