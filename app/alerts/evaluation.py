@@ -200,18 +200,13 @@ def _evaluate(
     thresholds = thresholds_of(rule, auto_threshold_of(rule) if rule.threshold_auto else None)
     if thresholds is None:
         return None
-    state, transition = step(
+    _, transition = step(
         State(rule.state), Observation(tail.values, no_data=no_data, error=error), thresholds
     )
     if transition is None:
         # Nothing is written: an UPDATE of every rule on every batch would cost more than
         # the evaluation itself (bench/bench_alerts.py).
         return None
-    new_state: dict[str, Any] = {"state": state.value, "state_since": now, "evaluated_at": now}
-    if tail.newest is not None:
-        new_state["last_value"] = tail.values[-1]
-        new_state["last_window_start"] = tail.newest.window_start
-    repo.set_rule_state(session, rule.id, new_state)
     details: dict[str, Any] = {
         "tail": tail.values,
         "for_windows": rule.for_windows,
@@ -233,7 +228,8 @@ def record_transition(
     details: dict[str, Any],
     now: datetime,
 ) -> RecordedEvent:
-    """Store the event and, for a notified state, one outbox row per enabled endpoint."""
+    """Store the rule's new state and its event and, for a notified state, one outbox row per
+    enabled endpoint: one round trip, two for a notified state (on PostgreSQL)."""
     threshold = thresholds.clear if transition.to_state is State.RESOLVED else thresholds.trigger
     window = tail.newest
     event = {
@@ -250,26 +246,25 @@ def record_transition(
         "details": details,
         "notified": transition.notified,
     }
-    event_id = repo.insert_event(session, event)
+    new_state: dict[str, Any] = {"state": transition.to_state.value, "state_since": now, "evaluated_at": now}
+    if window is not None:
+        new_state["last_value"] = tail.values[-1]
+        new_state["last_window_start"] = window.window_start
+    event_id = repo.record_state_change(session, rule.id, new_state, event)
     if transition.notified:
-        endpoint_ids = webhook_repo.enabled_endpoint_ids(session, rule.bridge_id, rule.endpoint_ids)
-        body = alert_payload(rule, event_id, event, window)
-        webhook_repo.insert_deliveries(
+        webhook_repo.queue_deliveries(
             session,
-            [
-                {
-                    "endpoint_id": endpoint_id,
-                    "event_id": event_id,
-                    "message_id": new_message_id(),
-                    "event_type": f"alert.{transition.to_state.value}",
-                    "payload": body,
-                    "status": "pending",
-                    "attempts": 0,
-                    "next_attempt_at": now,
-                    "created_at": now,
-                }
-                for endpoint_id in endpoint_ids
-            ],
+            rule.bridge_id,
+            {endpoint_id: new_message_id() for endpoint_id in rule.endpoint_ids},
+            {
+                "event_id": event_id,
+                "event_type": f"alert.{transition.to_state.value}",
+                "payload": alert_payload(rule, event_id, event, window),
+                "status": "pending",
+                "attempts": 0,
+                "next_attempt_at": now,
+                "created_at": now,
+            },
         )
     return RecordedEvent(
         event_id, rule.id, transition.from_state.value, transition.to_state.value, transition.notified

@@ -8,11 +8,10 @@ from datetime import datetime
 from typing import Any, NamedTuple, cast
 
 from sqlalchemy import Table, bindparam, func, insert, select, update
-from sqlalchemy.engine import CursorResult
 from sqlalchemy.orm import Session
 
 from app.db.models import AlertEvent, AlertRule, Baseline, Bridge, DamageWindow, Passage
-from app.db.repositories.arrays import fetch_all_in_one_round_trip
+from app.db.repositories.arrays import fetch_all_in_one_round_trip, is_postgresql
 
 
 def add(session: Session, row: AlertRule | AlertEvent) -> None:
@@ -174,22 +173,24 @@ def lock_rules_and_read_windows(
     return [RuleToEvaluate(*row) for row in rules], [WindowValues(*row) for row in windows]
 
 
-def set_rule_state(session: Session, rule_id: int, values: Mapping[str, Any]) -> None:
-    """Store a rule's new state (one UPDATE; a loaded `AlertRule` of the session is kept in step)."""
-    session.execute(
-        update(AlertRule)
-        .where(AlertRule.id == rule_id)
-        .values(**values)
-        .execution_options(synchronize_session="evaluate")
-    )
-
-
-def insert_event(session: Session, values: Mapping[str, Any]) -> int:
-    """Store an alert event (``values``: its columns); return its id."""
-    result = cast(CursorResult[Any], session.execute(insert(_events).values(**values)))
-    key = result.inserted_primary_key
-    assert key is not None  # an INSERT of one row
-    return int(key[0])
+def record_state_change(
+    session: Session, rule_id: int, rule_values: Mapping[str, Any], event_values: Mapping[str, Any]
+) -> int:
+    """Store a rule's new state (``rule_values``: its columns) and the event of the change
+    (``event_values``); return the event's id. One statement on PostgreSQL (the UPDATE as a
+    data-modifying CTE of the INSERT): a transition is one round trip, not two."""
+    set_state = update(_rules).where(_rules.c.id == rule_id).values(**rule_values)
+    add_event = insert(_events).values(**event_values).returning(_events.c.id)
+    if is_postgresql(session):
+        event_id = session.execute(add_event.add_cte(set_state.cte("rule_state"))).scalar_one()
+    else:
+        session.execute(set_state)
+        event_id = session.execute(add_event).scalar_one()
+    # Written past the ORM: a copy of the rule loaded in this session would show the old state.
+    loaded = session.identity_map.get(session.identity_key(AlertRule, rule_id))
+    if loaded is not None:
+        session.expire(loaded, list(rule_values))
+    return int(event_id)
 
 
 def last_processed_at(session: Session, bridge_id: int) -> datetime | None:

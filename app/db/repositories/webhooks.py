@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from datetime import datetime, timedelta
 from typing import Any, cast
 
-from sqlalchemy import Table, exists, insert, or_, select, update
+from sqlalchemy import Table, case, exists, insert, literal, or_, select, update
 from sqlalchemy.orm import Session
 
 from app.db.models import WebhookAttempt, WebhookDelivery, WebhookEndpoint
+
+_deliveries = cast(Table, WebhookDelivery.__table__)
 
 
 def add(session: Session, row: WebhookEndpoint | WebhookDelivery | WebhookAttempt) -> None:
@@ -53,24 +55,27 @@ def endpoints_by_ids(session: Session, bridge_id: int, ids: Sequence[int]) -> li
     )
 
 
-def enabled_endpoint_ids(session: Session, bridge_id: int, ids: Sequence[int]) -> list[int]:
-    """Which of ``ids`` are enabled endpoints of the bridge, in id order."""
-    if not ids:
-        return []
+def queue_deliveries(
+    session: Session,
+    bridge_id: int,
+    message_id_of: Mapping[int, str],
+    values: Mapping[str, Any],
+) -> None:
+    """One outbox row (``values``, plus its endpoint and message id) per endpoint of
+    ``message_id_of`` (endpoint id -> message id) that is an enabled endpoint of the bridge.
+
+    One INSERT ... SELECT: the endpoints are filtered in SQL, not read first.
+    """
+    if not message_id_of:
+        return
     e = cast(Table, WebhookEndpoint.__table__).c
-    return list(
-        session.scalars(
-            select(e.id)
-            .where(e.bridge_id == bridge_id, e.id.in_(list(ids)), e.enabled.is_(True))
-            .order_by(e.id)
-        )
-    )
-
-
-def insert_deliveries(session: Session, rows: Sequence[dict[str, Any]]) -> None:
-    """Write outbox rows (``rows``: their columns), in one statement."""
-    if rows:
-        session.execute(insert(cast(Table, WebhookDelivery.__table__)), list(rows))
+    names = list(values)
+    rows = select(
+        e.id,
+        case(dict(message_id_of), value=e.id),
+        *(literal(values[name], type_=_deliveries.c[name].type) for name in names),
+    ).where(e.bridge_id == bridge_id, e.enabled.is_(True), e.id.in_(list(message_id_of)))
+    session.execute(insert(_deliveries).from_select(["endpoint_id", "message_id", *names], rows))
 
 
 def delete_endpoint(session: Session, endpoint: WebhookEndpoint) -> None:
