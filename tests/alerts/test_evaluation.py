@@ -220,3 +220,13 @@ def test_two_evaluators_of_one_bridge_cannot_both_miss_each_others_windows(postg
             assert _states(session, rule_id) == ["firing"]
     finally:
         engine.dispose()
+
+
+def test_a_bridge_without_enabled_rules_evaluates_to_nothing(factory) -> None:
+    with unit_of_work(factory) as session:
+        bridge = make_bridge(session)
+        assert on_windows_changed(session, bridge, [_window(session, bridge, 0, 50.0)], utc_now()) == []
+        rule = _rule(session, bridge, [])
+        rule.enabled = False
+        assert on_windows_changed(session, bridge, [_window(session, bridge, 0, 60.0)], utc_now()) == []
+        assert _states(session, rule.id) == []

@@ -145,7 +145,8 @@ _NEWEST_WINDOWS_FOR_RULES = (
         _windows.c.n_passages >= _of_enabled_rules(func.min(_rules.c.min_passages)),
     )
     .order_by(_windows.c.window_start.desc())
-    .limit(_of_enabled_rules(func.max(_rules.c.for_windows) + bindparam("slack_windows")))
+    # Without rules: LIMIT 0 (SQLite refuses a NULL limit).
+    .limit(func.coalesce(_of_enabled_rules(func.max(_rules.c.for_windows) + bindparam("slack_windows")), 0))
 )
 
 
