@@ -246,11 +246,7 @@ def record_transition(
         "details": details,
         "notified": transition.notified,
     }
-    new_state: dict[str, Any] = {"state": transition.to_state.value, "state_since": now, "evaluated_at": now}
-    if window is not None:
-        new_state["last_value"] = tail.values[-1]
-        new_state["last_window_start"] = window.window_start
-    event_id = repo.record_state_change(session, rule.id, new_state, event)
+    event_id = repo.record_state_change(session, event)
     if transition.notified:
         webhook_repo.queue_deliveries(
             session,

@@ -230,3 +230,20 @@ def test_a_bridge_without_enabled_rules_evaluates_to_nothing(factory) -> None:
         rule.enabled = False
         assert on_windows_changed(session, bridge, [_window(session, bridge, 0, 60.0)], utc_now()) == []
         assert _states(session, rule.id) == []
+
+
+def test_a_transition_stores_the_rules_state_value_and_window_and_nothing_else(factory) -> None:
+    with unit_of_work(factory) as session:
+        bridge = make_bridge(session)
+        rule = _rule(session, bridge, [], indicator="group_di_percent", sensor_group="C", threshold=15.0)
+        before = {c: getattr(rule, c) for c in ("name", "indicator", "sensor_group", "trigger_threshold")}
+        now = utc_now()
+        on_windows_changed(session, bridge, [_window(session, bridge, 2, 8.0)], now)  # C = 16
+        # The copy loaded in this session shows the new state (the row was written past the ORM).
+        assert (rule.state, rule.last_value, rule.last_window_start) == ("firing", 16.0, T0 + 2 * DAY)
+        rule_id = rule.id
+    with unit_of_work(factory, read_only=True) as session:
+        stored = session.get(AlertRule, rule_id)
+        assert (stored.state, stored.last_value, stored.last_window_start) == ("firing", 16.0, T0 + 2 * DAY)
+        assert stored.state_since == stored.evaluated_at == now
+        assert {c: getattr(stored, c) for c in before} == before

@@ -174,23 +174,68 @@ def lock_rules_and_read_windows(
     return [RuleToEvaluate(*row) for row in rules], [WindowValues(*row) for row in windows]
 
 
-def record_state_change(
-    session: Session, rule_id: int, rule_values: Mapping[str, Any], event_values: Mapping[str, Any]
-) -> int:
-    """Store a rule's new state (``rule_values``: its columns) and the event of the change
-    (``event_values``); return the event's id. One statement on PostgreSQL (the UPDATE as a
-    data-modifying CTE of the INSERT): a transition is one round trip, not two."""
-    set_state = update(_rules).where(_rules.c.id == rule_id).values(**rule_values)
-    add_event = insert(_events).values(**event_values).returning(_events.c.id)
+#: The columns of an event that `record_state_change` writes.
+EVENT_COLUMNS = (
+    "bridge_id",
+    "rule_id",
+    "from_state",
+    "to_state",
+    "occurred_at",
+    "indicator",
+    "value",
+    "threshold",
+    "window_start",
+    "window_end",
+    "details",
+    "notified",
+)
+
+
+def _param(column: Any, name: str) -> Any:
+    # Prefixed: an execution parameter named like a column of the UPDATE's table would be
+    # taken as one more column to SET.
+    return bindparam(f"event_{name}", type_=column.type)
+
+
+# Built once (as the reads are): a transition's statements cost no construction and their
+# cache key is computed once. The newest value and window stay as they were when the
+# state changed with no counting window (None is never a counting window's value).
+_SET_STATE = (
+    update(_rules)
+    .where(_rules.c.id == _param(_rules.c.id, "rule_id"))
+    .values(
+        state=_param(_rules.c.state, "to_state"),
+        state_since=_param(_rules.c.state_since, "occurred_at"),
+        evaluated_at=_param(_rules.c.evaluated_at, "occurred_at"),
+        last_value=func.coalesce(_param(_rules.c.last_value, "value"), _rules.c.last_value),
+        last_window_start=func.coalesce(
+            _param(_rules.c.last_window_start, "window_start"), _rules.c.last_window_start
+        ),
+    )
+)
+_ADD_EVENT = (
+    insert(_events)
+    .values({name: _param(_events.c[name], name) for name in EVENT_COLUMNS})
+    .returning(_events.c.id)
+)
+_ADD_EVENT_AND_SET_STATE = _ADD_EVENT.add_cte(_SET_STATE.cte("rule_state"))
+
+
+def record_state_change(session: Session, event: Mapping[str, Any]) -> int:
+    """Store an alert event (``event``: `EVENT_COLUMNS`) and its rule's new state (the
+    event's ``to_state``, since its ``occurred_at``; its value and window if it has them);
+    return the event's id. One statement on PostgreSQL (the UPDATE as a data-modifying CTE
+    of the INSERT): a transition is one round trip, not two."""
+    params = {f"event_{name}": event[name] for name in EVENT_COLUMNS}
     if is_postgresql(session):
-        event_id = session.execute(add_event.add_cte(set_state.cte("rule_state"))).scalar_one()
+        event_id = session.execute(_ADD_EVENT_AND_SET_STATE, params).scalar_one()
     else:
-        session.execute(set_state)
-        event_id = session.execute(add_event).scalar_one()
+        session.execute(_SET_STATE, params)
+        event_id = session.execute(_ADD_EVENT, params).scalar_one()
     # Written past the ORM: a copy of the rule loaded in this session would show the old state.
-    loaded = session.identity_map.get(session.identity_key(AlertRule, rule_id))
+    loaded = session.identity_map.get(session.identity_key(AlertRule, event["rule_id"]))
     if loaded is not None:
-        session.expire(loaded, list(rule_values))
+        session.expire(loaded, ["state", "state_since", "evaluated_at", "last_value", "last_window_start"])
     return int(event_id)
 
 
