@@ -6,8 +6,8 @@
    evaluation step of ``recompute_windows`` (where every window update calls it, in the same
    transaction) by a no-op. Runs alternate (without, with, without, ...) so the machine's
    load drifts alike over both (which goes first alternates too); the median of each is compared. Also: batches alternating
-   with and without evaluation inside one drain (paired in time), and the time spent inside
-   ``on_windows_changed`` timed directly. Target: under 5 % more.
+   with and without evaluation inside one drain (paired in time; the median of the pairs'
+   differences), and the time spent inside the evaluation timed directly. Target: under 5 % more.
 2. Latency from the window update that crosses a threshold (the start of its transaction)
    to the webhook's arrival at a loopback receiver, over >= 100 crossings (firing and
    resolved alternately), the delivery loop running in a thread at the default poll
@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import random
 import statistics
@@ -137,17 +138,19 @@ def timed_drain(factory, url: str, n: int, evaluate: bool) -> tuple[float, float
         _uninstall()
 
 
-def paired_batches(factory, url: str, n: int) -> tuple[float, float, int]:  # type: ignore[no-untyped-def]
-    """Median ms per batch without and with evaluation, alternating batch by batch in one
-    drain, so that each pair of neighbouring batches sees the same machine load."""
+def paired_batches(factory, url: str, n: int, evaluate_first: bool) -> list[tuple[float, float]]:  # type: ignore[no-untyped-def]
+    """(ms without, ms with) of neighbouring full batches of one drain, evaluation on every
+    other batch, so that the two of a pair see the same machine load. ``evaluate_first``
+    alternates between drains, so each batch of the data gets both treatments (with a
+    fixed order, odd and even batches, which hold different windows, would differ anyway)."""
     reset(factory)
-    evaluate = [False]
+    evaluate = [evaluate_first]
 
     def maybe_evaluate(session, bridge_id, starts, now):  # type: ignore[no-untyped-def]
         return on_windows_recomputed(session, bridge_id, starts, now) if evaluate[0] else []
 
     _install(maybe_evaluate)
-    times: dict[bool, list[float]] = {False: [], True: []}
+    times: list[tuple[bool, float]] = []
     try:
         worker = Worker(factory, Settings(database_url=url, worker_batch_size=25))
         while True:
@@ -156,12 +159,15 @@ def paired_batches(factory, url: str, n: int) -> tuple[float, float, int]:  # ty
             elapsed = time.perf_counter() - started
             if outcome.claimed == 0:
                 break
-            if outcome.claimed == 25:
-                times[evaluate[0]].append(elapsed * 1e3)
+            times.append((evaluate[0], elapsed * 1e3 if outcome.claimed == 25 else math.nan))
             evaluate[0] = not evaluate[0]
     finally:
         _uninstall()
-    return statistics.median(times[False]), statistics.median(times[True]), len(times[True])
+    pairs = []
+    for (first_evaluated, first), (_, second) in zip(times[::2], times[1::2], strict=False):
+        if not (math.isnan(first) or math.isnan(second)):
+            pairs.append((second, first) if first_evaluated else (first, second))
+    return pairs
 
 
 def overhead(n: int, repeats: int) -> None:
@@ -215,7 +221,7 @@ def overhead(n: int, repeats: int) -> None:
                     inside.append(evaluation_ms / total_ms * 100.0)
                 else:
                     without.append(total_ms)
-        paired = [paired_batches(factory, url, n) for _ in range(repeats)]
+        pairs = [pair for i in range(repeats) for pair in paired_batches(factory, url, n, i % 2 == 1)]
         with unit_of_work(factory, read_only=True) as session:
             fired = session.query(AlertEvent).filter(AlertEvent.to_state == "firing").count()
         base, alerted = statistics.median(without), statistics.median(with_)
@@ -239,14 +245,14 @@ def overhead(n: int, repeats: int) -> None:
             f"  time inside on_windows_changed, timed directly: {share:.2f} % of the worker's time "
             f"(runs {[round(x, 2) for x in inside]}; target < {OVERHEAD_TARGET_PERCENT:.0f} %: {verdict})"
         )
-        pair_extra = [(w / b - 1.0) * 100.0 for b, w, _ in paired]
-        verdict = "meets" if statistics.median(pair_extra) < OVERHEAD_TARGET_PERCENT else "MISSES"
+        # The median of the pairs' differences, over the median batch without: robust to the
+        # load's bursts, which hit single batches.
+        pair_extra = statistics.median(w - b for b, w in pairs) / statistics.median(b for b, _ in pairs) * 100
+        verdict = "meets" if pair_extra < OVERHEAD_TARGET_PERCENT else "MISSES"
         print(
-            f"  paired batches (evaluation on every other batch of one drain): median batch "
-            f"{statistics.median(b for b, _, _ in paired):.1f} ms without, "
-            f"{statistics.median(w for _, w, _ in paired):.1f} ms with; adds "
-            f"{statistics.median(pair_extra):+.2f} % (runs {[round(x, 2) for x in pair_extra]}; "
-            f"target < {OVERHEAD_TARGET_PERCENT:.0f} %: {verdict})"
+            f"  paired batches (evaluation on every other batch of one drain, {len(pairs)} pairs): median "
+            f"batch {statistics.median(b for b, _ in pairs):.1f} ms without; median difference adds "
+            f"{pair_extra:+.2f} % (target < {OVERHEAD_TARGET_PERCENT:.0f} %: {verdict})"
         )
         print(f"  firing events written in the last run: {fired}")
     finally:
