@@ -12,7 +12,7 @@ from sqlalchemy import ColumnElement, and_, delete, func, insert, literal, selec
 from sqlalchemy.orm import Session
 
 from app.db.models import (
-    UNFINISHED_STATUSES,
+    DAF_PENDING_STATUSES,
     Baseline,
     BaselineBin,
     BaselineMember,
@@ -31,6 +31,14 @@ def active_baseline_id(session: Session, bridge_id: int) -> int | None:
 
 def get_baseline(session: Session, baseline_id: int) -> Baseline | None:
     return session.get(Baseline, baseline_id)
+
+
+def baselines_by_ids(session: Session, baseline_ids: Sequence[int]) -> dict[int, Baseline]:
+    """The given baselines by id, in one query (the bridges list's active baselines)."""
+    if not baseline_ids:
+        return {}
+    rows = session.scalars(select(Baseline).where(Baseline.id.in_(sorted(set(baseline_ids)))))
+    return {b.id: b for b in rows}
 
 
 def baseline_bins(session: Session, baseline_id: int) -> list[BaselineBin]:
@@ -135,13 +143,14 @@ def _counted_passages(
 
 
 def unfinished_in_period(session: Session, bridge_id: int, start: datetime, end: datetime) -> int:
-    """Passages of the period still queued or processing: a baseline would miss them."""
+    """Passages of the period still without their DAF (queued, processing, awaiting their
+    bridge's f1): a baseline would miss them."""
     stmt = (
         select(func.count())
         .select_from(Passage)
         .where(
             Passage.bridge_id == bridge_id,
-            Passage.status.in_(UNFINISHED_STATUSES),
+            Passage.status.in_(DAF_PENDING_STATUSES),
             Passage.measured_at >= start,
             Passage.measured_at < end,
         )
