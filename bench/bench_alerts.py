@@ -6,7 +6,7 @@
    evaluation step of ``recompute_windows`` (where every window update calls it, in the same
    transaction) by a no-op. Runs alternate (without, with, without, ...) so the machine's
    load drifts alike over both (which goes first alternates too); the median of each is compared. Also: batches alternating
-   with and without evaluation inside one drain (paired in time; the median of the pairs'
+   with and without evaluation inside one drain (paired in time; the mean of the pairs'
    differences), and the time spent inside the evaluation timed directly. Target: under 5 % more.
 2. Latency from the window update that crosses a threshold (the start of its transaction)
    to the webhook's arrival at a loopback receiver, over >= 100 crossings (firing and
@@ -245,14 +245,17 @@ def overhead(n: int, repeats: int) -> None:
             f"  time inside on_windows_changed, timed directly: {share:.2f} % of the worker's time "
             f"(runs {[round(x, 2) for x in inside]}; target < {OVERHEAD_TARGET_PERCENT:.0f} %: {verdict})"
         )
-        # The median of the pairs' differences, over the median batch without: robust to the
-        # load's bursts, which hit single batches.
-        pair_extra = statistics.median(w - b for b, w in pairs) / statistics.median(b for b, _ in pairs) * 100
+        # The mean of the pairs' differences over the mean batch without: the cost per passage.
+        # (The median would hide the cost of the few batches that write a transition; it is
+        # shown beside, as the typical batch's cost.)
+        without_ms = statistics.mean(b for b, _ in pairs)
+        pair_extra = statistics.mean(w - b for b, w in pairs) / without_ms * 100
+        typical = statistics.median(w - b for b, w in pairs) / statistics.median(b for b, _ in pairs) * 100
         verdict = "meets" if pair_extra < OVERHEAD_TARGET_PERCENT else "MISSES"
         print(
-            f"  paired batches (evaluation on every other batch of one drain, {len(pairs)} pairs): median "
-            f"batch {statistics.median(b for b, _ in pairs):.1f} ms without; median difference adds "
-            f"{pair_extra:+.2f} % (target < {OVERHEAD_TARGET_PERCENT:.0f} %: {verdict})"
+            f"  paired batches (evaluation on every other batch of one drain, {len(pairs)} pairs): mean "
+            f"batch {without_ms:.1f} ms without; evaluation adds {pair_extra:+.2f} % by the mean "
+            f"difference (target < {OVERHEAD_TARGET_PERCENT:.0f} %: {verdict}), {typical:+.2f} % by the median"
         )
         print(f"  firing events written in the last run: {fired}")
     finally:
