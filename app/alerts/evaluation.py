@@ -10,10 +10,10 @@ enters or leaves no_data, since inside a worker's transaction the batch being wr
 not yet marked processed and freshness cannot be judged there; and the only one that
 judges the rejected share (rejections change no window).
 
-A window update costs one round trip per bridge and batch: two statements pipelined, the
-rules (locked, with their bridge's name and active baseline's calibration) and then the
-newest windows they may count, read as columns, not ORM rows. Nothing is written unless a
-rule changes state.
+A window update costs two statements per bridge and batch, read as columns, not ORM rows:
+the rules (locked, with their bridge's name and active baseline's calibration) and then,
+if there are any, the newest windows they may count. Nothing is written unless a rule
+changes state.
 """
 
 from __future__ import annotations
@@ -147,9 +147,9 @@ def on_windows_recomputed(
 
 def _evaluate_rules(session: Session, bridge_id: int, now: datetime) -> list[RecordedEvent]:
     session.flush()  # window rows changed through the ORM, for the tail query
-    # The lock first, the windows in the next statement (sent with it): a statement reads
-    # what was committed when it began, so the windows read after waiting for another
-    # evaluator's lock include that evaluator's windows (the two cannot both miss each other's).
+    # The lock first, the windows in the next statement: a statement reads what was
+    # committed when it began, so the windows read after waiting for another evaluator's
+    # lock include that evaluator's windows (the two cannot both miss each other's).
     rules, recent = repo.lock_rules_and_read_windows(session, bridge_id, TAIL_SLACK_WINDOWS)
     events = []
     for rule in rules:

@@ -11,7 +11,7 @@ from sqlalchemy import Table, and_, bindparam, func, insert, or_, select, update
 from sqlalchemy.orm import Session
 
 from app.db.models import AlertEvent, AlertRule, Baseline, Bridge, DamageWindow, Passage
-from app.db.repositories.arrays import fetch_all_in_one_round_trip, is_postgresql
+from app.db.repositories.arrays import is_postgresql
 
 
 def add(session: Session, row: AlertRule | AlertEvent) -> None:
@@ -83,8 +83,8 @@ class RuleToEvaluate:
     baseline_false_alarms_per_year: float | None
 
 
-# Built once, and compiled once (`fetch_all_in_one_round_trip`): it runs on every worker
-# batch. Columns, not ORM rows: measured, an ORM read of the rules costs 0.6 ms, this 0.17.
+# Built once: it runs on every worker batch. Columns, not ORM rows: measured, an ORM read
+# of the rules costs 0.6 ms, this 0.17.
 # FOR UPDATE OF the rules only: the bridge row is shared by every worker of the bridge.
 _LOCK_RULES = (
     select(
@@ -128,25 +128,11 @@ class WindowValues(NamedTuple):
     damage_score: float | None
 
 
-def _of_enabled_rules(aggregate: Any) -> Any:
-    return (
-        select(aggregate)
-        .where(_rules.c.bridge_id == bindparam("bridge_id"), _rules.c.enabled.is_(True))
-        .scalar_subquery()
-    )
-
-
-# The windows any enabled rule of the bridge may count: bounded by the rules' own numbers,
-# read in SQL so that this statement can be sent with the rules' lock, not after its answer.
-_NEWEST_WINDOWS_FOR_RULES = (
+_NEWEST_WINDOWS = (
     select(*(_windows.c[name] for name in WindowValues._fields))
-    .where(
-        _windows.c.bridge_id == bindparam("bridge_id"),
-        _windows.c.n_passages >= _of_enabled_rules(func.min(_rules.c.min_passages)),
-    )
+    .where(_windows.c.bridge_id == bindparam("bridge_id"), _windows.c.n_passages >= bindparam("min_passages"))
     .order_by(_windows.c.window_start.desc())
-    # Without rules: LIMIT 0 (SQLite refuses a NULL limit).
-    .limit(func.coalesce(_of_enabled_rules(func.max(_rules.c.for_windows) + bindparam("slack_windows")), 0))
+    .limit(bindparam("limit"))
 )
 
 
@@ -155,23 +141,32 @@ def lock_rules_and_read_windows(
 ) -> tuple[list[RuleToEvaluate], list[WindowValues]]:
     """The bridge's enabled rules, locked in id order (one evaluator at a time per rule), then
     the newest windows any of them may count (newest first, at most the longest
-    ``for_windows`` + ``slack_windows``), in one round trip.
+    ``for_windows`` + ``slack_windows``); no windows read when there is no rule.
 
     The lock is taken after the window locks (bridge -> passages -> windows -> rules), the
     one order every writer uses, so two workers on one bridge queue here instead of
     deadlocking. A locking read returns the latest committed state of the rules, also after
-    waiting for another evaluator.
-
-    Two statements, the windows' second: its snapshot is taken after the lock was granted,
-    so after waiting for another evaluator it includes the windows that evaluator committed
-    (read in the locking statement, they would be those of before the wait). Pipelined
-    (`fetch_all_in_one_round_trip`), they cost one round trip instead of two.
+    waiting for another evaluator. The windows are read by the next statement, whose
+    snapshot is taken after the lock was granted: after waiting for another evaluator it
+    includes the windows that evaluator committed (read in the locking statement, they would
+    be those of before the wait). Sending both at once in psycopg's pipeline mode was
+    measured no faster: its client side costs what the round trip saves.
     """
-    params = {"bridge_id": bridge_id, "slack_windows": slack_windows}
-    rules, windows = fetch_all_in_one_round_trip(
-        session, [(_LOCK_RULES, params), (_NEWEST_WINDOWS_FOR_RULES, params)]
+    rules = [
+        RuleToEvaluate(*cast(tuple[Any, ...], row))
+        for row in session.execute(_LOCK_RULES, {"bridge_id": bridge_id})
+    ]
+    if not rules:
+        return [], []
+    rows = session.execute(
+        _NEWEST_WINDOWS,
+        {
+            "bridge_id": bridge_id,
+            "min_passages": min(rule.min_passages for rule in rules),
+            "limit": max(rule.for_windows for rule in rules) + slack_windows,
+        },
     )
-    return [RuleToEvaluate(*row) for row in rules], [WindowValues(*row) for row in windows]
+    return rules, [WindowValues(*cast(tuple[Any, ...], row)) for row in rows]
 
 
 #: The columns of an event that `record_state_change` writes.

@@ -19,7 +19,6 @@ import psycopg
 from psycopg.adapt import Dumper
 from psycopg.pq import Format
 from sqlalchemy import Executable, Select
-from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import Session
 
 # Column kinds: PostgreSQL type, its binary send function, big-endian wire dtype,
@@ -138,50 +137,6 @@ def fetch_rows_binary(session: Session, stmt: Select[Any], params: Mapping[str, 
         }
         for row in rows
     ]
-
-
-def fetch_all_in_one_round_trip(
-    session: Session, statements: Sequence[tuple[Select[Any], Mapping[str, Any]]]
-) -> list[list[tuple[Any, ...]]]:
-    """The rows of several SELECTs run one after the other, in one round trip on PostgreSQL.
-
-    Sent together in pipeline mode, they are still separate statements: under READ
-    COMMITTED each takes its snapshot when it starts, after the previous one finished
-    (and got the locks it waited for), exactly as when sent one by one. Values get the
-    columns' own SQLAlchemy result processing, as through a session. Build the statements
-    once (they are compiled once, see `fetch_rows_binary`). Elsewhere (SQLite) they run
-    one by one through the session.
-    """
-    if not is_postgresql(session):
-        return [[tuple(row) for row in session.execute(stmt, dict(params))] for stmt, params in statements]
-    dialect = session.get_bind().dialect
-    raw = session.connection().connection.driver_connection
-    compiled = [(_compiled(stmt, dialect), params) for stmt, params in statements]
-    try:
-        cursors = []
-        with raw.pipeline():  # type: ignore[union-attr]
-            for query, params in compiled:
-                cursor = raw.cursor()  # type: ignore[union-attr]
-                cursor.execute(query.string, query.construct_params(dict(params)))
-                cursors.append(cursor)
-        results = []
-        for (stmt, _), cursor in zip(statements, cursors, strict=True):
-            processors = [
-                column.type._cached_result_processor(dialect, description.type_code)
-                for column, description in zip(stmt.selected_columns, cursor.description or (), strict=True)
-            ]
-            results.append(
-                [
-                    tuple(value if p is None else p(value) for p, value in zip(processors, row, strict=True))
-                    for row in cursor.fetchall()
-                ]
-            )
-            cursor.close()
-        return results
-    except psycopg.OperationalError as exc:
-        # As the session would raise it: callers treat a lock timeout, a deadlock or a lost
-        # connection as the database's failure (app.worker.loop).
-        raise OperationalError(compiled[0][0].string, None, exc) from exc
 
 
 def _parse_packed(data: bytes, kinds: Sequence[str]) -> list[np.ndarray]:
