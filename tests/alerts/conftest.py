@@ -38,6 +38,10 @@ def fast_settings(database_url: str, **overrides: object) -> Settings:
         "webhook_timeout_s": 2.0,
         "webhook_lease_s": 1.0,
         "worker_batch_size": 20,
+        # Batches of exactly 20 (the worker otherwise grows its claims after full ones): the
+        # end-to-end tests count on a damaged period arriving over several batches, so that a
+        # rule passes through pending before firing, as it does when passages trickle in.
+        "worker_max_batch_size": 20,
     }
     values.update(overrides)
     return Settings(**values)  # type: ignore[arg-type]
