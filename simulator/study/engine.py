@@ -1,10 +1,18 @@
 """The one boundary between traffic and strain: :func:`simulate_passages`, and the DAF of records.
 
 ``simulate_passages(state, draws)`` turns traffic rows (``simulator.traffic.TrafficDraws``) into
-noise-free strain records, one per passage, with the single-crossing modal solver of
-``simulator.vbi`` (modes computed once per bridge state and cached by ``simulator.scenario``; the
-bridge's one road profile reused). A batched crossing engine can replace its body: the contract
-is rows in, ``PassageRecord`` list out, in the same order.
+noise-free strain records, one per passage, with the batched modal engine ``simulator.batch``
+(modes computed once per bridge state and cached by ``simulator.scenario``; the bridge's one road
+profile reused). The batched engine gives the single-crossing solver's strain within 1e-9 of the
+peak with the same iteration counts, lead and tail included (``tests/simulator/test_batch.py``),
+and a fresh vehicle costs it less than the tail costs the single solver: every study passage is
+its own vehicle (payload) and speed, so nothing is shared, yet a crossing with its 2 s tail takes
+about 25 ms of CPU against 48 ms for ``vbi.simulate_crossing`` (15 ms without the tail).
+
+Every record starts at the first axle's arrival on the entry support (no lead: the vendor's
+layout the service's ``app.analysis.f1.tail_start_index`` assumes) and runs on for
+:data:`TAIL_S` = ``simulator.vbi.REALISTIC_TAIL_S`` (2 s) after the last axle leaves: the
+bridge's free vibration, computed, from which the service estimates f1.
 
 Temperature is applied per passage by :func:`stiffness_scaled_solver`: a uniform modulus scale
 ``s = E(T) / E_ref`` multiplies ``K`` by ``s`` and leaves ``M`` alone, so mass-normalised mode
@@ -30,10 +38,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.analysis.daf import dynamic_amplification
+from app.analysis.f1 import estimate_f1, tail_start_index
 from app.analysis.prefilter import lowpass_zero_phase
 from app.analysis.static_estimate import moving_average_static
+from simulator import batch, vbi
 from simulator import scenario as scen
-from simulator import vbi
 from simulator.bridge.base import ModalBasis
 from simulator.traffic import LANE_CENTRES_M, TrafficDraws, loaded_vehicle, stiffness_scale
 
@@ -41,6 +50,7 @@ __all__ = [
     "BridgeState",
     "PassageRecord",
     "passage_dafs",
+    "passage_measurements",
     "simulate_passages",
     "state_scenario",
     "stiffness_scaled_solver",
@@ -48,6 +58,8 @@ __all__ = [
 
 ROAD_CLASS = "A"
 ROAD_SEED = 1
+TAIL_S = vbi.REALISTIC_TAIL_S
+SPAN_M = 20.0
 
 
 @dataclass(frozen=True)
@@ -71,6 +83,9 @@ class PassageRecord:
     temperature_c : float
     second_kind : int
         0 single truck, 1 follower in the lane, 2 truck in the other lane.
+    tail_samples : int
+        Samples of free vibration after the last vehicle left (the record without them is the
+        crossing window the multiple-presence check expects).
     """
 
     strain_microstrain: NDArray[np.float32]
@@ -78,6 +93,7 @@ class PassageRecord:
     axle_spacings_m: tuple[float, ...]
     temperature_c: float
     second_kind: int
+    tail_samples: int = 0
 
 
 def state_scenario(
@@ -131,11 +147,11 @@ def _solver_at(built: scen.BuiltScenario, temperature_c: float) -> vbi.ModalSolv
 
 def _crossing(
     built: scen.BuiltScenario, solver: vbi.ModalSolver, vehicle: str, payload: float, speed: float, y_m: float
-) -> NDArray[np.float64]:
-    result = vbi.simulate_crossing(
-        solver, _vehicle(vehicle, round(payload, 3)), speed, built.road, lane_centre_y_m=y_m
-    )
-    return result.strain_microstrain
+) -> tuple[NDArray[np.float64], int]:
+    """Strain of one crossing with its free-vibration tail, and the tail's samples."""
+    crossing = batch.Crossing(_vehicle(vehicle, round(payload, 3)), speed, y_m, built.road)
+    result = batch.simulate_crossings(solver, [crossing], dt_s=built.scenario.dt_s, tail_s=TAIL_S)[0]
+    return result.strain_microstrain, int(result.n_tail)
 
 
 def simulate_passages(
@@ -163,7 +179,7 @@ def simulate_passages(
         name = str(draws.vehicle[i])
         temp = float(draws.temperature_c[i])
         solver = _solver_at(built, temp)
-        strain = _crossing(
+        strain, n_tail = _crossing(
             built,
             solver,
             name,
@@ -174,7 +190,7 @@ def simulate_passages(
         kind = int(draws.second_kind[i])
         if kind:
             lane = LANE_CENTRES_M[0] if kind == 1 else LANE_CENTRES_M[1]
-            other = _crossing(
+            other, _ = _crossing(
                 built,
                 solver,
                 name,
@@ -196,6 +212,7 @@ def simulate_passages(
                 axle_spacings_m=tuple(float(s) for s in vehicle.axle_spacings_m),  # type: ignore[attr-defined]
                 temperature_c=temp,
                 second_kind=kind,
+                tail_samples=n_tail,
             )
         )
     return out
@@ -222,12 +239,62 @@ def passage_dafs(
     ndarray, shape (n_noise, n_cutoffs, n_sensors)
     """
     clean = record.strain_microstrain.astype(np.float64)
+    noisy = _noisy(clean, noise_relative_to_peak, n_noise, rng)
+    return _dafs(noisy, cutoffs_hz, span_samples, sampling_rate_hz)
+
+
+def passage_measurements(
+    record: PassageRecord,
+    *,
+    noise_relative_to_peak: float,
+    n_noise: int,
+    cutoffs_hz: Sequence[float | None],
+    span_samples: int,
+    sampling_rate_hz: float,
+    rng: np.random.Generator,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`passage_dafs` and the f1 of the same noisy copies, as the service's worker gets it.
+
+    f1 (``app.analysis.f1.estimate_f1``, default band) is taken from the raw noisy record (the
+    worker estimates it before any pre-filter), its tail starting at ``tail_start_index`` from
+    the first truck's speed and axles (``app.worker.processing.passage_f1``). A copy the
+    estimator rejects gets NaN.
+
+    Returns
+    -------
+    dafs : ndarray, shape (n_noise, n_cutoffs, n_sensors)
+    f1_hz, f1_standard_error_hz : ndarray, shape (n_noise,)
+    """
+    clean = record.strain_microstrain.astype(np.float64)
+    noisy = _noisy(clean, noise_relative_to_peak, n_noise, rng)
+    dafs = _dafs(noisy, cutoffs_hz, span_samples, sampling_rate_hz)
+    start = tail_start_index(sampling_rate_hz, record.speed_m_s, record.axle_spacings_m, SPAN_M)
+    f1 = np.full(n_noise, np.nan)
+    se = np.full(n_noise, np.nan)
+    for r in range(n_noise):
+        estimate = estimate_f1(noisy[r], sampling_rate_hz, start)
+        if estimate.f1_hz is not None and estimate.standard_error_hz is not None:
+            f1[r], se[r] = estimate.f1_hz, estimate.standard_error_hz
+    return dafs, f1, se
+
+
+def _noisy(
+    clean: NDArray[np.float64], noise_relative_to_peak: float, n_noise: int, rng: np.random.Generator
+) -> NDArray[np.float64]:
     sigma = noise_relative_to_peak * float(np.abs(clean).max())
-    noisy = clean[None, :, :] + sigma * rng.standard_normal((n_noise, *clean.shape))
-    out = np.empty((n_noise, len(cutoffs_hz), clean.shape[0]))
+    return clean[None, :, :] + sigma * rng.standard_normal((n_noise, *clean.shape))
+
+
+def _dafs(
+    noisy: NDArray[np.float64],
+    cutoffs_hz: Sequence[float | None],
+    span_samples: int,
+    sampling_rate_hz: float,
+) -> NDArray[np.float64]:
+    out = np.empty((noisy.shape[0], len(cutoffs_hz), noisy.shape[1]))
     for c, cutoff in enumerate(cutoffs_hz):
         total = lowpass_zero_phase(noisy, sampling_rate_hz, cutoff) if cutoff is not None else noisy
         static = moving_average_static(total, span_samples)
-        for r in range(n_noise):
+        for r in range(noisy.shape[0]):
             out[r, c] = dynamic_amplification(total[r], static[r])
     return out

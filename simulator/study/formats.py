@@ -14,7 +14,23 @@ STATISTIC_NAMES = {
     "DI": "DI eq. (10), %",
     "score": "score",
     "score_T": "score, temperature-compensated",
+    "f1": "f1, Hz (alarm: a drop)",
+    "f1_T": "f1 at reference temp., Hz",
 }
+F1_STATISTICS = ("f1", "f1_T")
+
+
+def _digits(statistic: str) -> int:
+    return 4 if statistic in F1_STATISTICS else 2
+
+
+def _mean_sd(h: HealthyRow) -> str:
+    """``mean ± sd``; for f1 the sd also as a percentage of the mean."""
+    d = _digits(h.statistic)
+    text = f"{_fmt(h.mean, d)} ± {_fmt(h.sd, d)}"
+    if h.statistic in F1_STATISTICS and h.mean:
+        text += f" ({100 * h.sd / h.mean:.3f} %)"
+    return text
 
 
 def _groups(result: StudyResult) -> list[tuple[str, str]]:
@@ -39,7 +55,7 @@ def _healthy_lines(rows: list[HealthyRow], markdown: bool) -> list[str]:
         "statistic",
         "window",
         "healthy mean ± sd",
-        "99th pct",
+        "99th pct (f1: 1st)",
         "threshold (≤ 1/yr)",
         "false alarms/yr (count/windows)",
     ]
@@ -48,23 +64,24 @@ def _healthy_lines(rows: list[HealthyRow], markdown: bool) -> list[str]:
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     else:
         lines.append(
-            f"  {'statistic':<32}{'days':>5} {'mean ± sd':>16} {'p99':>8} {'thresh':>8} {'FA/yr':>8}  count"
+            f"  {'statistic':<32}{'days':>5} {'mean ± sd':>28} {'p99':>8} {'thresh':>8} {'FA/yr':>8}  count"
         )
     for h in rows:
         name = STATISTIC_NAMES.get(h.statistic, h.statistic)
+        d = _digits(h.statistic)
         cells = [
             name,
             f"{h.window_days} d",
-            f"{_fmt(h.mean)} ± {_fmt(h.sd)}",
-            _fmt(h.p99),
-            _fmt(h.threshold),
+            _mean_sd(h),
+            _fmt(h.p99, d),
+            _fmt(h.threshold, d),
             f"{_fmt(h.false_alarms_per_year)} ({h.n_false_alarms}/{h.n_windows})",
         ]
         if markdown:
             lines.append("| " + " | ".join(cells) + " |")
         else:
             lines.append(
-                f"  {name:<32}{h.window_days:>5} {cells[2]:>16} {cells[3]:>8} {cells[4]:>8} {_fmt(h.false_alarms_per_year):>8}  "
+                f"  {name:<32}{h.window_days:>5} {cells[2]:>28} {cells[3]:>8} {cells[4]:>8} {_fmt(h.false_alarms_per_year):>8}  "
                 f"{h.n_false_alarms}/{h.n_windows}"
             )
     return lines
@@ -92,7 +109,7 @@ def _detection_lines(rows: list[DetectionRow], days: tuple[int, ...], markdown: 
             f"{first.f1_change_percent:+.2f} %",
             STATISTIC_NAMES.get(stat, stat),
             *[_fmt(p.get(d, float("nan"))) for d in days],
-            _fmt(first.mean),
+            _fmt(first.mean, _digits(stat)),
             days_to_detection(group),
         ]
         if markdown:

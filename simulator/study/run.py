@@ -53,7 +53,7 @@ from app.analysis.temperature import detrended_daf, fit_temperature_model, tempe
 from simulator import scenario as scen
 from simulator.progress import ProgressBar
 from simulator.study.config import CONFOUNDED_STATES, HEALTHY, REFERENCE_STATES, StudyConfig
-from simulator.study.engine import BridgeState, passage_dafs, simulate_passages, state_scenario
+from simulator.study.engine import BridgeState, passage_measurements, simulate_passages, state_scenario
 from simulator.study.results import DetectionRow, HealthyRow, PresenceRow, StudyResult
 from simulator.traffic import REFERENCE_TEMPERATURE_C, Climate, TrafficDraws, draw_traffic
 
@@ -73,6 +73,11 @@ class Pool:
     temperature_c: NDArray[np.float64]
     kind: NDArray[np.int64]  # 0 single, 1 follower, 2 other lane
     detected: NDArray[np.bool_]  # the record check's flag
+    f1_hz: NDArray[np.float64]  # per noisy passage, NaN when the estimator rejected it
+    f1_se_hz: NDArray[np.float64]
+
+    def take(self, rows: NDArray[np.int64]) -> Pool:
+        return Pool(*(getattr(self, name)[rows] for name in self.__dataclass_fields__))
 
 
 def _chunk_job(
@@ -82,33 +87,42 @@ def _chunk_job(
     cfg: StudyConfig,
     cutoffs: tuple[float | None, ...],
     span: int,
-) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64]]:
     records = simulate_passages(state, draws)
     rng = np.random.default_rng(list(seed))
-    dafs = np.stack(
-        [
-            passage_dafs(
-                r,
-                noise_relative_to_peak=cfg.noise_relative_to_peak,
-                n_noise=cfg.n_noise,
-                cutoffs_hz=cutoffs,
-                span_samples=span,
-                sampling_rate_hz=SAMPLING_RATE_HZ,
-                rng=rng,
-            )
-            for r in records
-        ]
-    )
+    measured = [
+        passage_measurements(
+            r,
+            noise_relative_to_peak=cfg.noise_relative_to_peak,
+            n_noise=cfg.n_noise,
+            cutoffs_hz=cutoffs,
+            span_samples=span,
+            sampling_rate_hz=SAMPLING_RATE_HZ,
+            rng=rng,
+        )
+        for r in records
+    ]
     span_m = 20.0
+    # The record check expects the crossing window (first axle on to last axle off), so it
+    # gets the record without its free-vibration tail.
     flags = np.array(
         [
             check_multiple_presence(
-                r.strain_microstrain, SAMPLING_RATE_HZ, r.speed_m_s, r.axle_spacings_m, span_m
+                r.strain_microstrain[:, : r.strain_microstrain.shape[1] - r.tail_samples],
+                SAMPLING_RATE_HZ,
+                r.speed_m_s,
+                r.axle_spacings_m,
+                span_m,
             ).multiple_presence
             for r in records
         ]
     )
-    return dafs, flags
+    return (
+        np.stack([m[0] for m in measured]),
+        flags,
+        np.stack([m[1] for m in measured]),
+        np.stack([m[2] for m in measured]),
+    )
 
 
 def _build_pools(
@@ -124,7 +138,9 @@ def _build_pools(
             tasks.append(
                 (scen_name, state, draws.take(index), (cfg.seed, zlib.crc32(scen_name.encode()), c), cutoffs)
             )
-    results: dict[int, tuple[NDArray[np.float64], NDArray[np.bool_]]] = {}
+    results: dict[
+        int, tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64]]
+    ] = {}
     if cfg.workers > 1:
         context = multiprocessing.get_context("fork")
         with concurrent.futures.ProcessPoolExecutor(cfg.workers, mp_context=context) as pool:
@@ -152,6 +168,8 @@ def _build_pools(
             temperature_c=np.repeat(draws.temperature_c, r),
             kind=np.repeat(draws.second_kind, r),
             detected=np.repeat(flags, r),
+            f1_hz=np.concatenate([results[i][2] for i in ids]).ravel(),
+            f1_se_hz=np.concatenate([results[i][3] for i in ids]).ravel(),
         )
     return pools
 
@@ -310,6 +328,103 @@ def _window_statistics(
     return out
 
 
+# --------------------------------------------------------------------------- f1
+F1_STATISTICS = ("f1", "f1_T")
+"""Window f1 (Hz), plain and temperature-compensated; an alarm is a drop below the threshold."""
+
+
+@dataclass(frozen=True)
+class _F1Baseline:
+    """What a baseline tells about f1: its level, its temperature slope and a window's spread."""
+
+    mean_hz: float
+    slope_hz_per_c: float
+    pseudo_sd_hz: NDArray[np.float64] | float
+
+
+def _f1_weights(pool: Pool) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Values (0 where missing) and inverse-variance weights (0 where missing) per pool row."""
+    ok = np.isfinite(pool.f1_hz) & np.isfinite(pool.f1_se_hz) & (pool.f1_se_hz > 0)
+    values = np.where(ok, pool.f1_hz, 0.0)
+    weights = np.where(ok, 1.0 / np.where(ok, pool.f1_se_hz, 1.0) ** 2, 0.0)
+    return values, weights
+
+
+def _f1_adjusted(pool: Pool, slope_hz_per_c: float) -> NDArray[np.float64]:
+    """Per-passage f1 moved to the reference temperature along the baseline's slope."""
+    values, _ = _f1_weights(pool)
+    return values - slope_hz_per_c * (pool.temperature_c - REFERENCE_TEMPERATURE_C)
+
+
+def _f1_window_means(
+    index: NDArray[np.int64], values: NDArray[np.float64], weights: NDArray[np.float64], chunk: int = 250
+) -> NDArray[np.float64]:
+    """Inverse-variance mean f1 of every window (rows of ``index``; -1 excluded), as
+    ``app.analysis.f1_window.f1_from_sums`` computes it; NaN for a window with no estimate."""
+    out = np.full(index.shape[0], np.nan)
+    for first in range(0, index.shape[0], chunk):
+        part = index[first : first + chunk]
+        valid = part >= 0
+        rows = np.where(valid, part, 0)
+        w = np.where(valid, weights[rows], 0.0)
+        total = w.sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out[first : first + chunk] = np.where(total > 0, (w * values[rows]).sum(axis=1) / total, np.nan)
+    return out
+
+
+def _f1_baseline(
+    pool: Pool,
+    base_index: NDArray[np.int64],
+    m_window: int,
+    n_pseudo: int,
+    seed: int,
+    with_temperature: bool,
+) -> _F1Baseline:
+    """The baseline's f1 level, its temperature slope (weighted least squares, 0 without
+    temperature) and the sd of ``n_pseudo`` pseudo-windows of ``m_window`` of its passages."""
+    rows = base_index[base_index >= 0]
+    values, weights = _f1_weights(pool)
+    w, f, t = weights[rows], values[rows], pool.temperature_c[rows]
+    slope = 0.0
+    if with_temperature and w.sum() > 0:
+        t_mean = float((w * t).sum() / w.sum())
+        spread = float((w * (t - t_mean) ** 2).sum())
+        if spread > 0:
+            slope = float((w * (t - t_mean) * (f - (w * f).sum() / w.sum())).sum() / spread)
+    adjusted = _f1_adjusted(pool, slope)
+    rng = np.random.default_rng([seed, 12])
+    pseudo = rows[rng.integers(0, rows.size, size=(n_pseudo, m_window))]
+    means = _f1_window_means(pseudo, adjusted, weights)
+    mean = float((weights[rows] * adjusted[rows]).sum() / weights[rows].sum())
+    return _F1Baseline(mean, slope, float(np.nanstd(means, ddof=1)))
+
+
+def _f1_statistics(
+    base: _F1Baseline, index: NDArray[np.int64], pool: Pool, statistics: tuple[str, ...]
+) -> dict[str, NDArray[np.float64]]:
+    """Window f1 (``f1``: as measured; ``f1_T``: moved to the reference temperature)."""
+    _, weights = _f1_weights(pool)
+    out = {}
+    if "f1" in statistics:
+        out["f1"] = _f1_window_means(index, _f1_adjusted(pool, 0.0), weights)
+    if "f1_T" in statistics:
+        out["f1_T"] = _f1_window_means(index, _f1_adjusted(pool, base.slope_hz_per_c), weights)
+    return out
+
+
+def _f1_threshold(base: _F1Baseline, alpha: float) -> float:
+    """One-sided drop threshold at per-window false-alarm probability ``alpha``: the baseline's
+    level minus ``norm.isf(alpha)`` pseudo-window sds (a window mean of hundreds of estimates
+    is near normal), as the score's threshold is ``norm.isf(alpha)`` of its calibrated scale."""
+    return base.mean_hz - float(stats.norm.isf(alpha)) * float(base.pseudo_sd_hz)
+
+
+def _alarms(name: str, values: NDArray[np.float64], threshold: float) -> NDArray[np.bool_]:
+    """Windows that alarm: f1 below its threshold (a drop), the DI and the score above theirs."""
+    return values < threshold if name in F1_STATISTICS else values > threshold
+
+
 def _cutoff_label(cutoff: float | None) -> str:
     return "none" if cutoff is None else f"{cutoff:g} Hz"
 
@@ -402,13 +517,7 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
     ) -> None:
         hpool = pools[(scenario, HEALTHY.key)]
         if healthy_pool_rows is not None:
-            hpool = Pool(
-                hpool.daf[healthy_pool_rows],
-                hpool.speed_m_s[healthy_pool_rows],
-                hpool.temperature_c[healthy_pool_rows],
-                hpool.kind[healthy_pool_rows],
-                hpool.detected[healthy_pool_rows],
-            )
+            hpool = hpool.take(healthy_pool_rows)
         cells = cells_for(hpool)
         local = np.random.default_rng([cfg.seed, cutoff_index, zlib.crc32(label.encode())])
         base_index = _exclude_flagged(_draw_index(local, hpool, 1, m_base, base_targets)[0], hpool, exclusion)
@@ -418,17 +527,27 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
             base = _baseline(
                 cfg, cells, hpool, base_index, cutoff_index, m_kept, with_temperature, cfg.seed + days
             )
+            daf_stats = tuple(x for x in statistics if x not in F1_STATISTICS)
+            f1_base = _f1_baseline(
+                hpool, base_index, m_kept, cfg.pseudo_windows, cfg.seed + days, with_temperature
+            )
             alpha = days / 365.25
             h_index = _exclude_flagged(
                 _draw_index(local, hpool, cfg.healthy_windows, m, window_targets), hpool, exclusion
             )
-            h_stats = _window_statistics(base, cells, h_index, hpool, cutoff_index, groups, statistics)
+            h_stats = _window_statistics(base, cells, h_index, hpool, cutoff_index, groups, daf_stats)
+            h_stats.update(_f1_statistics(f1_base, h_index, hpool, statistics))
             thresholds = {}
             for name, values in h_stats.items():
                 v = values[np.isfinite(values)]
-                thr = float(np.quantile(v, 1.0 - alpha)) if name == "DI" else float(stats.norm.isf(alpha))
+                if name in F1_STATISTICS:
+                    thr = _f1_threshold(f1_base, alpha)
+                elif name == "DI":
+                    thr = float(np.quantile(v, 1.0 - alpha))
+                else:
+                    thr = float(stats.norm.isf(alpha))
                 thresholds[name] = thr
-                n_fa = int((v > thr).sum())
+                n_fa = int(_alarms(name, v, thr).sum())
                 healthy_rows.append(
                     HealthyRow(
                         scenario=label,
@@ -438,7 +557,7 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
                         n_windows=int(v.size),
                         mean=float(v.mean()),
                         sd=float(v.std(ddof=1)),
-                        p99=float(np.quantile(v, 0.99)),
+                        p99=float(np.quantile(v, 0.01 if name in F1_STATISTICS else 0.99)),
                         threshold=thr,
                         false_alarms_per_year=n_fa / max(1, v.size) / alpha,
                         n_false_alarms=n_fa,
@@ -453,7 +572,8 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
                 d_index = _exclude_flagged(
                     _draw_index(local, dpool, cfg.damaged_windows, m, window_targets), dpool, exclusion
                 )
-                d_stats = _window_statistics(base, cells, d_index, dpool, cutoff_index, groups, statistics)
+                d_stats = _window_statistics(base, cells, d_index, dpool, cutoff_index, groups, daf_stats)
+                d_stats.update(_f1_statistics(f1_base, d_index, dpool, statistics))
                 for name, values in d_stats.items():
                     v = values[np.isfinite(values)]
                     detection_rows.append(
@@ -466,13 +586,24 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
                             window_days=days,
                             n_windows=int(v.size),
                             mean=float(v.mean()) if v.size else float("nan"),
-                            p_detect=float((v > thresholds[name]).mean()) if v.size else float("nan"),
+                            p_detect=float(_alarms(name, v, thresholds[name]).mean())
+                            if v.size
+                            else float("nan"),
                         )
                     )
 
     for c, cutoff in enumerate(cfg.cutoffs_hz):
         evaluate(
-            "reference", "reference", REFERENCE_STATES, c, cutoff, ("DI", "score"), None, None, "none", False
+            "reference",
+            "reference",
+            REFERENCE_STATES,
+            c,
+            cutoff,
+            ("DI", "score", "f1") if cutoff == cfg.cutoff_hz else ("DI", "score"),
+            None,
+            None,
+            "none",
+            False,
         )
     # Pool check: the healthy false-alarm count again on half the reference pool.
     chosen = cfg.cutoffs_hz.index(cfg.cutoff_hz)
@@ -483,7 +614,7 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
         (HEALTHY,),
         chosen,
         cfg.cutoff_hz,
-        ("DI", "score"),
+        ("DI", "score", "f1"),
         None,
         None,
         "none",
@@ -505,7 +636,16 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
             ("confounded, across seasons, baseline spanning both", t_all, t_win, "vendor", CONFOUNDED_STATES),
         ):
             evaluate(
-                "confounded", label, states, 0, cfg.cutoff_hz, ("DI", "score", "score_T"), bt, wt, rule, True
+                "confounded",
+                label,
+                states,
+                0,
+                cfg.cutoff_hz,
+                ("DI", "score", "score_T", "f1", "f1_T"),
+                bt,
+                wt,
+                rule,
+                True,
             )
         for kind, name in ((1, "follower in the same lane"), (2, "truck in the other lane")):
             mask = hpool.kind == kind

@@ -119,6 +119,55 @@ def test_reduced_study_runs_and_reports_every_figure(reduced):
     assert d and all(r.p_detect > 0.9 for r in d)
 
 
+def test_reduced_study_reports_f1_beside_the_score(reduced):
+    """Window f1 from the passages' tails matches the modal analysis; a 5 % drop is detected."""
+    healthy = [r for r in reduced.healthy if r.scenario == "reference" and r.statistic == "f1"]
+    assert {r.window_days for r in healthy} == {1, 2} and {r.cutoff for r in healthy} == {"10 Hz"}
+    for r in healthy:
+        assert abs(r.mean / 4.2401 - 1.0) < 0.002
+        assert 0.0 < r.sd < 0.001 * r.mean  # issue 12: daily standard error <= 0.1 %
+        assert r.threshold < r.mean  # an alarm is a drop
+    d = [
+        r
+        for r in reduced.detection
+        if r.scenario == "reference" and r.state == "full_through_30" and r.statistic == "f1"
+    ]
+    assert d and all(r.p_detect > 0.9 and abs(r.mean / 4.0179 - 1.0) < 0.002 for r in d)
+    # Across seasons the plain f1 moves with temperature; compensated, it stays near 4.2401 Hz.
+    across = [
+        r
+        for r in reduced.healthy
+        if r.scenario == "confounded, across seasons" and r.statistic in ("f1", "f1_T") and r.window_days == 1
+    ]
+    by_name = {r.statistic: r for r in across}
+    assert by_name["f1"].mean < 4.2401 * 0.995
+    assert abs(by_name["f1_T"].mean / 4.2401 - 1.0) < 0.002
+
+
+def test_window_f1_is_the_inverse_variance_mean_of_f1_window():
+    from app.analysis.f1_window import f1_from_sums, f1_sums
+    from simulator.study.run import _f1_window_means
+
+    values = np.array([4.20, 4.25, 4.22, 0.0])
+    weights = 1.0 / np.array([0.01, 0.02, 0.04, np.inf]) ** 2
+    index = np.array([[0, 1, 2, 3], [1, 1, -1, 3], [3, 3, -1, -1]])
+    got = _f1_window_means(index, values, weights)
+    expected, _ = f1_from_sums(f1_sums([4.20, 4.25, 4.22], [0.01, 0.02, 0.04]))
+    assert got[0] == pytest.approx(expected, rel=1e-12)
+    assert got[1] == pytest.approx(4.25, rel=1e-12) and np.isnan(got[2])
+
+
+def test_records_carry_a_free_vibration_tail_that_gives_the_modal_f1():
+    from app.analysis.f1 import estimate_f1, tail_start_index
+    from simulator.study.engine import SPAN_M, TAIL_S
+
+    record = simulate_passages(HEALTHY, _one())[0]
+    assert record.tail_samples == round(TAIL_S * 1000.0)
+    start = tail_start_index(1000.0, record.speed_m_s, record.axle_spacings_m, SPAN_M)
+    estimate = estimate_f1(record.strain_microstrain, 1000.0, start)
+    assert estimate.f1_hz == pytest.approx(4.2401, rel=0.002)
+
+
 def test_cli_study_json(capsys):
     import json
 
