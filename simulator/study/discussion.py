@@ -63,6 +63,72 @@ def _met(ok: bool | None) -> str:
     return "n/a" if ok is None else ("**met**" if ok else "**not met**")
 
 
+def _f1_sd(h: HealthyRow | None) -> str:
+    return "n/a" if h is None else f"{h.mean:.4f} ± {h.sd:.4f} Hz, sd {100 * h.sd / h.mean:.3f} %"
+
+
+def _f1_mean_change(h: HealthyRow | None, reference_hz: float) -> str:
+    return "n/a" if h is None else f"{h.mean:.4f} Hz ({100 * (h.mean / reference_hz - 1):+.2f} %)"
+
+
+def _f1_paragraphs(result: StudyResult, chosen: str) -> list[str]:
+    """The f1 findings (issue 12): its spread, threshold, detection and what temperature does."""
+    ref, same, across = "reference", "confounded, same season", "confounded, across seasons"
+    f1_modal = result.f1_hz["healthy"]
+    day = _h(result, ref, "f1", chosen, 1)
+    states = ("part_through_1_10", "full_through_10", "part_through_1_30", "full_through_30")
+    detect = "; ".join(
+        f"{state}: f1 P = {_p(_d(result, ref, 'f1', chosen, state), 1)}, score P ="
+        f" {_p(_d(result, ref, 'score', chosen, state), 1)}"
+        for state in states
+    )
+    same_f, same_t = _h(result, same, "f1", chosen, 1), _h(result, same, "f1_T", chosen, 1)
+    across_f, across_t = _h(result, across, "f1", chosen, 1), _h(result, across, "f1_T", chosen, 1)
+    explained = "n/a"
+    if None not in (same_f, same_t, across_f, across_t):
+        assert same_f and same_t and across_f and across_t
+        seasonal = across_f.mean - same_f.mean
+        residual = across_t.mean - same_t.mean
+        if seasonal:
+            explained = f"{100 * (1 - residual / seasonal):.0f} %"
+    part_across = {
+        name: _p(_d(result, across, name, chosen, "part_through_1_10"), 1) for name in ("f1", "f1_T")
+    }
+    return [
+        "**f1 from the passages' free vibration (issue 12).** Every record runs on 2 s after the last"
+        " axle leaves (the bridge's free vibration, computed by the simulator); the service's estimator"
+        " (`app.analysis.f1.estimate_f1`, tail from `tail_start_index`) gives each noisy passage its f1"
+        " and standard error from the raw record (no pre-filter), and a window's f1 is the"
+        " inverse-variance mean of its passages' estimates, as `app.analysis.f1_window` keeps it (not"
+        " the median). Its alarm is a drop: threshold = the baseline's f1 minus norm.isf(L/365.25)"
+        f" times the sd of {result.config['pseudo_windows']} pseudo-windows drawn from the baseline's own"
+        " passages, so the same per-window false-alarm probability as the score's, fixed from the"
+        f" baseline alone. Reference setting, one day: healthy f1 {_f1_sd(day)} (modal analysis"
+        f" {f1_modal:.4f} Hz), false alarms {_fa(day)}. One-day detection probabilities: {detect}."
+        " Days to 90 % by statistic are in the tables.",
+        "",
+        "**How much of a seasonal f1 change is temperature.** One-day healthy windows, f1 as measured:"
+        f" same season as the baseline {_f1_mean_change(same_f, f1_modal)}, summer windows against the"
+        f" spring baseline {_f1_mean_change(across_f, f1_modal)} (false alarms {_fa(across_f)}); moved to"
+        " 15 °C along the slope fitted on the baseline's passages (weighted least squares of f1 on"
+        f" temperature): {_f1_mean_change(same_t, f1_modal)} and {_f1_mean_change(across_t, f1_modal)}"
+        f" (false alarms {_fa(across_t)}). Temperature accounts for {explained} of the seasonal change of"
+        " the healthy f1 here, which is by construction: the simulator's only seasonal effect is the"
+        " modulus, and f1 follows sqrt(E) exactly, so one linear slope removes it. The same-season"
+        " window sd drops from"
+        f" {'n/a' if same_f is None else f'{100 * same_f.sd / same_f.mean:.3f} %'} to"
+        f" {'n/a' if same_t is None else f'{100 * same_t.sd / same_t.mean:.3f} %'} with the"
+        " compensation: a window's passages are drawn at the baseline period's temperatures (daily"
+        " cycle, weather, season), so its mean temperature scatters by their sd over the square root of"
+        " its count and its f1 with it, at -0.15 %/°C; the score bins by speed and is compared cell by"
+        " cell, the window f1 is one number. Across"
+        f" seasons the 10 % part-through crack gives P(1 d) = {part_across['f1']} plain and"
+        f" {part_across['f1_T']} compensated. On a real bridge f1 is not linear in temperature (frozen"
+        " bearings and asphalt, the Z24's jump below 0 °C), so the slope must be fitted over the"
+        " windows' temperatures, as for the score.",
+    ]
+
+
 def discussion(result: StudyResult) -> str:
     """Markdown prose: setting, method, findings (with figures from ``result``), limits."""
     c = result.config
@@ -90,6 +156,7 @@ def discussion(result: StudyResult) -> str:
     conf1 = _h(result, same, "score", chosen, 1)
     conf1_t = _h(result, same, "score_T", chosen, 1)
     across_t = _h(result, across, "score_T", chosen, 1)
+    f1_day = _h(result, ref, "f1", chosen, 1)
     targets = [
         "| target (issue 8) | this run | |",
         "|---|---|---|",
@@ -103,6 +170,9 @@ def discussion(result: StudyResult) -> str:
         f" compensated {_fa(conf1_t)} | {_met(None if conf1 is None else min(conf1.false_alarms_per_year, 1e9) <= 1.0)} |",
         f"| calibrated across seasons (one-season baseline) | compensated {_fa(across_t)} |"
         f" {_met(None if across_t is None else across_t.false_alarms_per_year <= 1.0)} |",
+        f"| f1 (issue 12): healthy one-day window sd <= 0.1 % of f1 at {c['trucks_per_day']} trucks/day,"
+        f" {100 * c['noise_relative_to_peak']:g} % noise | {_f1_sd(f1_day)} |"
+        f" {_met(None if f1_day is None else f1_day.sd <= 0.001 * f1_day.mean)} |",
         f"| default study under 10 minutes on the 2-core machine | {result.elapsed_s:.0f} s"
         + (f" ({'; '.join(result.notes)})" if result.notes else "")
         + f" | {_met(result.elapsed_s < 600)} |",
@@ -158,8 +228,9 @@ def discussion(result: StudyResult) -> str:
         f"false-alarm rate is {_fa(sc)} on the full pool and {_fa(half)} on half of it. Damaged pools reuse",
         "the healthy pool's traffic rows and noise seeds (common random numbers), so damaged and healthy",
         "windows differ by the damage, not by another sample of trucks. The crossings run through one",
-        "boundary, `simulator.study.engine.simulate_passages(state, draws)`, which a batched engine can",
-        "replace.",
+        "boundary, `simulator.study.engine.simulate_passages(state, draws)`, with the batched engine of",
+        "`simulator/batch.py` (the single-crossing solver's strain within 1e-9 of the peak,",
+        "`tests/simulator/test_batch.py`); every record runs on 2 s after the last axle leaves.",
         "",
         "## What the figures say",
         "",
@@ -212,6 +283,8 @@ def discussion(result: StudyResult) -> str:
         " across seasons is not met.** What the figures support: a baseline must cover the temperatures of the windows it assesses"
         " (a year, or a baseline extended by windows assessed healthy), the compensation helps within that"
         " range, and a bridge's own healthy false-alarm rate must be measured before a threshold is trusted.",
+        "",
+        *_f1_paragraphs(result, chosen),
         "",
         "**Multiple presence.** Flagged passages (B-WIM systems report a second vehicle) are left out by"
         " default. The record check of `app/analysis/presence.py` (record longer than the vehicle's own"
