@@ -3,10 +3,13 @@
 Measured in one process, one core (BLAS single-threaded), after a warm-up that builds the modes:
 
 1. ``simulate_passages`` on 60 reference-traffic rows (5-axle truck, payload +-20 %, speed
-   N(22, 2), lateral sd 0.2 m, class A road): crossings/s. Baseline beside it: ``vbi.simulate_crossing``
-   of the registry's paper truck at the same speeds (the boundary's overhead: vehicle build,
-   temperature-scaled solver); the batched engine's target, 300 crossings/s/core, is printed too.
-2. ``passage_dafs``: noisy copies measured per second, unfiltered and with the 20 Hz pre-filter.
+   N(22, 2), lateral sd 0.2 m, class A road; batched engine, records with the 2 s free-vibration
+   tail): crossings/s. Baselines beside it, the single-crossing solver ``vbi.simulate_crossing`` on
+   the same rows' vehicles, speeds and lanes, with the same 2 s tail (what the study would cost on
+   the single engine) and without it (the study before issue 12); the batched engine's target,
+   300 crossings/s/core, is printed too (it is for shared vehicles, which study traffic has not).
+2. ``passage_dafs``: noisy copies measured per second, unfiltered and with the 20 Hz pre-filter;
+   ``passage_measurements``: the same with f1 from the tail (``app.analysis.f1.estimate_f1``).
 3. The default study's wall time: a run on ``--fraction`` of the default pool size (default 0.1),
    extrapolated linearly in the pool size for the pool phase (crossings and DAF) and in windows
    for the windows phase (stated as an extrapolation), unless ``--full`` runs the default study.
@@ -36,8 +39,8 @@ from simulator import scenario as scen
 from simulator import vbi
 from simulator.study import StudyConfig, passage_dafs, run_study, simulate_passages
 from simulator.study.config import HEALTHY
-from simulator.study.engine import state_scenario
-from simulator.traffic import draw_traffic
+from simulator.study.engine import TAIL_S, _vehicle, passage_measurements, state_scenario
+from simulator.traffic import LANE_CENTRES_M, draw_traffic
 
 N_ROWS = 60
 TARGET_BATCHED_PER_S = 300.0
@@ -60,13 +63,25 @@ def main() -> int:
     records = simulate_passages(HEALTHY, draws)
     boundary_s = time.perf_counter() - start
     built = scen.build(state_scenario(HEALTHY))
-    start = time.perf_counter()
-    for v in draws.speed_m_s:
-        vbi.simulate_crossing(built.solver, built.vehicle, float(v), built.road)
-    plain_s = time.perf_counter() - start
+    single_s = {}
+    for tail_s in (TAIL_S, 0.0):
+        start = time.perf_counter()
+        for i in range(N_ROWS):
+            vehicle = _vehicle(str(draws.vehicle[i]), round(float(draws.payload_factor[i]), 3))
+            y_m = LANE_CENTRES_M[0] + float(draws.lateral_offset_m[i])
+            vbi.simulate_crossing(
+                built.solver,
+                vehicle,
+                float(draws.speed_m_s[i]),
+                built.road,
+                lane_centre_y_m=y_m,
+                tail_s=tail_s,
+            )
+        single_s[tail_s] = time.perf_counter() - start
     print(
-        f"simulate_passages: {N_ROWS / boundary_s:6.1f} crossings/s   "
-        f"baseline simulate_crossing (paper truck): {N_ROWS / plain_s:6.1f} crossings/s   "
+        f"simulate_passages (batched, {TAIL_S:g} s tail): {N_ROWS / boundary_s:6.1f} crossings/s   "
+        f"baseline simulate_crossing, same rows, {TAIL_S:g} s tail: {N_ROWS / single_s[TAIL_S]:6.1f} crossings/s, "
+        f"no tail: {N_ROWS / single_s[0.0]:6.1f} crossings/s   "
         f"batched-engine target: {TARGET_BATCHED_PER_S:.0f} crossings/s/core"
     )
     span = filter_span_samples(1000.0, built.f1_hz())
@@ -85,6 +100,19 @@ def main() -> int:
             )
         el = time.perf_counter() - start
         print(f"passage_dafs, pre-filter {cutoffs[0]}: {8 * N_ROWS / el:7.0f} noisy passages/s")
+    start = time.perf_counter()
+    for r in records:
+        passage_measurements(
+            r,
+            noise_relative_to_peak=0.02,
+            n_noise=8,
+            cutoffs_hz=(None, 5.0, 10.0, 20.0),
+            span_samples=span,
+            sampling_rate_hz=1000.0,
+            rng=rng,
+        )
+    el = time.perf_counter() - start
+    print(f"passage_measurements (4 cut-offs and f1): {8 * N_ROWS / el:7.0f} noisy passages/s")
 
     default = StudyConfig()
     if args.full:

@@ -102,8 +102,9 @@ def _f1_paragraphs(result: StudyResult, chosen: str) -> list[str]:
         " inverse-variance mean of its passages' estimates, as `app.analysis.f1_window` keeps it (not"
         " the median). Its alarm is a drop: threshold = the baseline's f1 minus norm.isf(L/365.25)"
         f" times the sd of {result.config['pseudo_windows']} pseudo-windows drawn from the baseline's own"
-        " passages, so the same per-window false-alarm probability as the score's, fixed from the"
-        f" baseline alone. Reference setting, one day: healthy f1 {_f1_sd(day)} (modal analysis"
+        " passages, widened by sqrt(1 + n_window / n_baseline) for the baseline mean's own error (a"
+        " prediction interval), so the same per-window false-alarm probability as the score's, fixed"
+        " from the baseline alone. Reference setting, one day: healthy f1 {_f1_sd(day)} (modal analysis"
         f" {f1_modal:.4f} Hz), false alarms {_fa(day)}. One-day detection probabilities: {detect}."
         " Days to 90 % by statistic are in the tables.",
         "",

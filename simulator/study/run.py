@@ -34,6 +34,7 @@ are left out by default; the score is computed plain and temperature-compensated
 from __future__ import annotations
 
 import concurrent.futures
+import math
 import multiprocessing
 import os
 import time
@@ -339,7 +340,7 @@ class _F1Baseline:
 
     mean_hz: float
     slope_hz_per_c: float
-    pseudo_sd_hz: NDArray[np.float64] | float
+    window_sd_hz: float
 
 
 def _f1_weights(pool: Pool) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -382,7 +383,11 @@ def _f1_baseline(
     with_temperature: bool,
 ) -> _F1Baseline:
     """The baseline's f1 level, its temperature slope (weighted least squares, 0 without
-    temperature) and the sd of ``n_pseudo`` pseudo-windows of ``m_window`` of its passages."""
+    temperature) and the sd of a window's f1 about that level.
+
+    The sd is that of ``n_pseudo`` pseudo-windows of ``m_window`` of the baseline's passages,
+    widened by ``sqrt(1 + m_window / m_baseline)``: a window is compared with the baseline's
+    mean, which has its own sampling error (the prediction interval of a new window's mean)."""
     rows = base_index[base_index >= 0]
     values, weights = _f1_weights(pool)
     w, f, t = weights[rows], values[rows], pool.temperature_c[rows]
@@ -397,7 +402,8 @@ def _f1_baseline(
     pseudo = rows[rng.integers(0, rows.size, size=(n_pseudo, m_window))]
     means = _f1_window_means(pseudo, adjusted, weights)
     mean = float((weights[rows] * adjusted[rows]).sum() / weights[rows].sum())
-    return _F1Baseline(mean, slope, float(np.nanstd(means, ddof=1)))
+    widening = math.sqrt(1.0 + m_window / rows.size)
+    return _F1Baseline(mean, slope, widening * float(np.nanstd(means, ddof=1)))
 
 
 def _f1_statistics(
@@ -415,9 +421,10 @@ def _f1_statistics(
 
 def _f1_threshold(base: _F1Baseline, alpha: float) -> float:
     """One-sided drop threshold at per-window false-alarm probability ``alpha``: the baseline's
-    level minus ``norm.isf(alpha)`` pseudo-window sds (a window mean of hundreds of estimates
-    is near normal), as the score's threshold is ``norm.isf(alpha)`` of its calibrated scale."""
-    return base.mean_hz - float(stats.norm.isf(alpha)) * float(base.pseudo_sd_hz)
+    level minus ``norm.isf(alpha)`` window sds (`_f1_baseline`; a window mean of hundreds of
+    estimates is near normal), as the score's threshold is ``norm.isf(alpha)`` of its calibrated
+    scale."""
+    return base.mean_hz - float(stats.norm.isf(alpha)) * base.window_sd_hz
 
 
 def _alarms(name: str, values: NDArray[np.float64], threshold: float) -> NDArray[np.bool_]:
