@@ -84,13 +84,22 @@ def _f1_paragraphs(result: StudyResult, chosen: str) -> list[str]:
     )
     same_f, same_t = _h(result, same, "f1", chosen, 1), _h(result, same, "f1_T", chosen, 1)
     across_f, across_t = _h(result, across, "f1", chosen, 1), _h(result, across, "f1_T", chosen, 1)
-    explained = "n/a"
-    if None not in (same_f, same_t, across_f, across_t):
-        assert same_f and same_t and across_f and across_t
+    explained = left = "n/a"
+    if same_f and same_t and across_f and across_t:
         seasonal = across_f.mean - same_f.mean
         residual = across_t.mean - same_t.mean
         if seasonal:
             explained = f"{100 * (1 - residual / seasonal):.0f} %"
+        left = f"{100 * residual / same_t.mean:+.3f} % ({residual / across_t.sd:+.1f} window sds)"
+    span_t = _h(result, "confounded, across seasons, baseline spanning both", "f1_T", chosen, 1)
+    fails = across_t is not None and across_t.false_alarms_per_year > 1.0
+    verdict = (
+        "is beyond a window's spread and the compensated f1 alarms across seasons: the slope is"
+        " fitted over the spring baseline's temperatures and extrapolated ~15 °C, and sqrt(E(T)) is"
+        " not a line. So a one-season baseline does not calibrate f1 across seasons either"
+        if fails
+        else "keeps the compensated f1's false-alarm rate at the target across seasons in this run"
+    )
     part_across = {
         name: _p(_d(result, across, name, chosen, "part_through_1_10"), 1) for name in ("f1", "f1_T")
     }
@@ -104,7 +113,7 @@ def _f1_paragraphs(result: StudyResult, chosen: str) -> list[str]:
         f" times the sd of {result.config['pseudo_windows']} pseudo-windows drawn from the baseline's own"
         " passages, widened by sqrt(1 + n_window / n_baseline) for the baseline mean's own error (a"
         " prediction interval), so the same per-window false-alarm probability as the score's, fixed"
-        " from the baseline alone. Reference setting, one day: healthy f1 {_f1_sd(day)} (modal analysis"
+        f" from the baseline alone. Reference setting, one day: healthy f1 {_f1_sd(day)} (modal analysis"
         f" {f1_modal:.4f} Hz), false alarms {_fa(day)}. One-day detection probabilities: {detect}."
         " Days to 90 % by statistic are in the tables.",
         "",
@@ -114,9 +123,10 @@ def _f1_paragraphs(result: StudyResult, chosen: str) -> list[str]:
         " 15 °C along the slope fitted on the baseline's passages (weighted least squares of f1 on"
         f" temperature): {_f1_mean_change(same_t, f1_modal)} and {_f1_mean_change(across_t, f1_modal)}"
         f" (false alarms {_fa(across_t)}). Temperature accounts for {explained} of the seasonal change of"
-        " the healthy f1 here, which is by construction: the simulator's only seasonal effect is the"
-        " modulus, and f1 follows sqrt(E) exactly, so one linear slope removes it. The same-season"
-        " window sd drops from"
+        " the healthy f1 here (the simulator's only seasonal effect is the modulus, f1 ~ sqrt(E(T))), yet"
+        f" what the linear compensation leaves, {left}, {verdict}; with a baseline"
+        f" spanning both seasons the compensated f1's one-day false alarms are {_fa(span_t)}. The"
+        " same-season window sd drops from"
         f" {'n/a' if same_f is None else f'{100 * same_f.sd / same_f.mean:.3f} %'} to"
         f" {'n/a' if same_t is None else f'{100 * same_t.sd / same_t.mean:.3f} %'} with the"
         " compensation: a window's passages are drawn at the baseline period's temperatures (daily"
@@ -124,7 +134,13 @@ def _f1_paragraphs(result: StudyResult, chosen: str) -> list[str]:
         " its count and its f1 with it, at -0.15 %/°C; the score bins by speed and is compared cell by"
         " cell, the window f1 is one number. Across"
         f" seasons the 10 % part-through crack gives P(1 d) = {part_across['f1']} plain and"
-        f" {part_across['f1_T']} compensated. On a real bridge f1 is not linear in temperature (frozen"
+        f" {part_across['f1_T']} compensated"
+        + (", meaningless at those false-alarm rates" if fails else "")
+        + ". In the reference setting f1's window sd"
+        f" ({'n/a' if day is None else f'{100 * day.sd / day.mean:.3f} %'} for a day) is set only by strain"
+        " noise and the truck-to-truck scatter of the free vibration, while the smallest crack moves f1"
+        " by 0.7 %; on a real bridge temperature (above), humidity and mass changes move f1 by more"
+        " than that, and this margin is what they eat. On a real bridge f1 is not linear in temperature (frozen"
         " bearings and asphalt, the Z24's jump below 0 °C), so the slope must be fitted over the"
         " windows' temperatures, as for the score.",
     ]
