@@ -5,9 +5,10 @@ noise-free strain records, one per passage, with the batched modal engine ``simu
 (modes computed once per bridge state and cached by ``simulator.scenario``; the bridge's one road
 profile reused). The batched engine gives the single-crossing solver's strain within 1e-9 of the
 peak with the same iteration counts, lead and tail included (``tests/simulator/test_batch.py``),
-and a fresh vehicle costs it less than the tail costs the single solver: every study passage is
-its own vehicle (payload) and speed, so nothing is shared, yet a crossing with its 2 s tail takes
-about 25 ms of CPU against 48 ms for ``vbi.simulate_crossing`` (15 ms without the tail).
+and computes the free-vibration tail in closed form. Every study passage is its own vehicle
+(payload) and speed, so the engine shares nothing between crossings: ``bench/bench_study.py``
+measured 56 crossings/s with the 2 s tail against 56/s for ``vbi.simulate_crossing`` on the same
+(already built) vehicles with the tail and 96/s without it (one core, load 1.1).
 
 Every record starts at the first axle's arrival on the entry support (no lead: the vendor's
 layout the service's ``app.analysis.f1.tail_start_index`` assumes) and runs on for
