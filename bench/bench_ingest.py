@@ -1,6 +1,8 @@
 """Ingestion throughput over HTTP: passages of 15 sensors x 2,000 samples into PostgreSQL.
 
-Starts one real uvicorn server process (``app.main:create_app --factory``, worker off) on
+Starts one real uvicorn server process (``app.main:create_app --factory``, worker off; then, with
+``--api-processes N``, N of them behind one port as ``uvicorn --workers N``, the README's
+stateless replicas) on
 127.0.0.1 and a free port, against a fresh PostgreSQL database that this script creates and
 migrates (falls back to SQLite, with a note, when PostgreSQL is unreachable). A client with a
 few concurrent keep-alive connections (asyncio; a minimal HTTP/1.1 writer, since httpx's own
@@ -24,6 +26,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import base64
+import contextlib
 import json
 import os
 import socket
@@ -142,9 +145,9 @@ class Server:
         raise RuntimeError("the server did not become ready in 30 s")
 
     def cpu_s(self) -> float:
-        """User + system CPU time of the server process so far, s (Linux /proc)."""
-        fields = Path(f"/proc/{self.process.pid}/stat").read_text().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        """User + system CPU time so far of the server process and its children (uvicorn's
+        ``--workers`` processes), s (Linux /proc)."""
+        return sum(map(_process_cpu_s, _process_tree(self.process.pid)))
 
     def stop(self) -> None:
         self.process.terminate()
@@ -153,6 +156,25 @@ class Server:
         except subprocess.TimeoutExpired:
             self.process.kill()
             self.process.wait()
+
+
+def _process_cpu_s(pid: int) -> float:
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:  # exited meanwhile
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _process_tree(pid: int) -> list[int]:
+    """`pid` and its descendants."""
+    pids, i = [pid], 0
+    while i < len(pids):
+        for task in Path(f"/proc/{pids[i]}/task").glob("*"):
+            with contextlib.suppress(OSError):  # the task ended meanwhile
+                pids += [int(c) for c in (task / "children").read_text().split()]
+        i += 1
+    return pids
 
 
 class RawConnection:
@@ -353,6 +375,12 @@ def main() -> None:
     parser.add_argument("--passages", type=int, default=600)
     parser.add_argument("--concurrency", type=int, default=4)
     parser.add_argument("--skip-sqlite", action="store_true")
+    parser.add_argument(
+        "--api-processes",
+        type=int,
+        default=2,
+        help="also measure PostgreSQL with this many API processes (uvicorn --workers; 1: skip)",
+    )
     args = parser.parse_args()
 
     print(
@@ -389,6 +417,24 @@ def main() -> None:
                     run_http("pg-httpx", url, args.passages, args.concurrency, client_kind="httpx"),
                 )
             )
+            if args.api_processes > 1:
+                # The README's deployment: stateless API processes, one a core; the GIL caps one
+                # process at about one core's worth of requests.
+                many = ("--workers", str(args.api_processes))
+                for encoding, label in (("json", ""), ("f32le-base64", ", f32le-b64")):
+                    rows.append(
+                        (
+                            f"PostgreSQL{label}, {args.api_processes} API",
+                            run_http(
+                                f"pg-{encoding}-x{args.api_processes}",
+                                url,
+                                args.passages,
+                                2 * args.concurrency,
+                                many,
+                                encoding=encoding,
+                            ),
+                        )
+                    )
         finally:
             drop_database(name)
     if not args.skip_sqlite or database is None:
