@@ -115,6 +115,11 @@ def _uninstall() -> None:
     damage_index.on_windows_changed = on_windows_recomputed  # type: ignore[attr-defined]
 
 
+#: Largest claim of the timed drains: 25 fixes every batch at 25 passages; the worker's default
+#: (100) lets claims grow after full ones, as they do when the queue is deep (--max-batch-size).
+MAX_BATCH = [25]
+
+
 def timed_drain(factory, url: str, n: int, evaluate: bool) -> tuple[float, float]:  # type: ignore[no-untyped-def]
     """(ms of worker time per passage, ms of it inside on_windows_changed per passage)."""
     reset(factory)
@@ -130,7 +135,8 @@ def timed_drain(factory, url: str, n: int, evaluate: bool) -> tuple[float, float
 
     _install(timed_evaluation if evaluate else (lambda session, bridge_id, starts, now: []))
     try:
-        worker = Worker(factory, Settings(database_url=url, worker_batch_size=25))
+        settings = Settings(database_url=url, worker_batch_size=25, worker_max_batch_size=MAX_BATCH[0])
+        worker = Worker(factory, settings)
         started = time.perf_counter()
         assert worker.drain() == n
         return (time.perf_counter() - started) / n * 1e3, inside[0] / n * 1e3
@@ -152,7 +158,7 @@ def paired_batches(factory, url: str, n: int, evaluate_first: bool) -> list[tupl
     _install(maybe_evaluate)
     times: list[tuple[bool, float]] = []
     try:
-        worker = Worker(factory, Settings(database_url=url, worker_batch_size=25))
+        worker = Worker(factory, Settings(database_url=url, worker_batch_size=25, worker_max_batch_size=25))
         while True:
             started = time.perf_counter()
             outcome = worker.run_once()
@@ -226,7 +232,8 @@ def overhead(n: int, repeats: int) -> None:
             fired = session.query(AlertEvent).filter(AlertEvent.to_state == "firing").count()
         base, alerted = statistics.median(without), statistics.median(with_)
         extra = (alerted / base - 1.0) * 100.0
-        print(f"\nworker time per passage, PostgreSQL, batches of 25, {n} passages, median of {repeats}:")
+        batches = "of 25" if MAX_BATCH[0] == 25 else f"from 25 growing to {MAX_BATCH[0]}"
+        print(f"\nworker time per passage, PostgreSQL, batches {batches}, {n} passages, median of {repeats}:")
         print(
             f"  without alert evaluation (baseline)   {base:7.3f} ms   runs {[round(x, 3) for x in without]}"
         )
@@ -253,7 +260,7 @@ def overhead(n: int, repeats: int) -> None:
         typical = statistics.median(w - b for b, w in pairs) / statistics.median(b for b, _ in pairs) * 100
         verdict = "meets" if pair_extra < OVERHEAD_TARGET_PERCENT else "MISSES"
         print(
-            f"  paired batches (evaluation on every other batch of one drain, {len(pairs)} pairs): mean "
+            f"  paired batches of 25 (evaluation on every other batch of one drain, {len(pairs)} pairs): mean "
             f"batch {without_ms:.1f} ms without; evaluation adds {pair_extra:+.2f} % by the mean "
             f"difference (target < {OVERHEAD_TARGET_PERCENT:.0f} %: {verdict}), {typical:+.2f} % by the median"
         )
@@ -368,7 +375,14 @@ def main() -> None:
     parser.add_argument("--passages", type=int, default=800)
     parser.add_argument("--crossings", type=int, default=120)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--max-batch-size",
+        type=int,
+        default=25,
+        help="largest claim of the timed drains (25: fixed batches; 100: the worker's default growth)",
+    )
     args = parser.parse_args()
+    MAX_BATCH[0] = args.max_batch_size
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} (1/5/15 min)")
     overhead(args.passages, args.repeats)
     print("\nthreshold crossing (start of the window update's transaction) to webhook arrival:")

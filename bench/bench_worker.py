@@ -175,7 +175,7 @@ def run_in_process(engine: Engine, admin: Engine, database: str, url: str, n: in
     """One worker in this process: (passages/s, CPU s per passage, client + server)."""
     reset(engine)
     factory = session_factory(engine)
-    worker = Worker(factory, Settings(database_url=url, worker_batch_size=BATCH))
+    worker = Worker(factory, Settings(database_url=url, worker_batch_size=BATCH, worker_max_batch_size=BATCH))
     before = backends(admin, database)
     cpu, started = time.process_time(), time.perf_counter()
     processed = worker.drain()
@@ -188,7 +188,7 @@ def run_in_process(engine: Engine, admin: Engine, database: str, url: str, n: in
 def _worker_process(url: str, go, results) -> None:  # type: ignore[no-untyped-def]
     engine = build_engine(url)
     factory = session_factory(engine)
-    worker = Worker(factory, Settings(database_url=url, worker_batch_size=BATCH))
+    worker = Worker(factory, Settings(database_url=url, worker_batch_size=BATCH, worker_max_batch_size=BATCH))
     with engine.connect() as connection:  # the pool's one connection: the worker reuses it
         pid = connection.scalar(text("SELECT pg_backend_pid()"))
     server_before = backend_cpu_s(pid)
