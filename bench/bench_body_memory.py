@@ -12,7 +12,7 @@ The same cases run against the code before issue 7 (``--baseline-rev``, checked 
 temporary git worktree) in the same run, beside the targets: a refused 16 MiB passage under
 64 MiB extra, an accepted one under 4x its size.
 
-Run: ``.venv/bin/python bench/bench_body_memory.py [--baseline-rev 4750a65 | --no-baseline]``
+Run: ``.venv/bin/python bench/bench_body_memory.py [--baseline-rev REV]``
 """
 
 from __future__ import annotations
@@ -127,8 +127,12 @@ def measure(database_file: Path, case: Case, cwd: Path, tmp: Path) -> Figure:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--baseline-rev", default="4750a65", help="git revision before issue 7")
-    parser.add_argument("--no-baseline", action="store_true")
+    parser.add_argument(
+        "--baseline-rev",
+        default=None,
+        help="also measure this git revision (e.g. 4750a65, before issue 7); it must accept the "
+        "current schema, which revisions before migration 0010 do not",
+    )
     args = parser.parse_args()
     print(f"load: {os.getloadavg()[0]:.2f} {os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f} (1/5/15 min)")
     cases = build_cases()
@@ -138,7 +142,7 @@ def main() -> None:
         upgrade_to_head(f"sqlite:///{database_file}")
         trees = [("now", ROOT)]
         baseline_tree = tmp / "baseline"
-        if not args.no_baseline:
+        if args.baseline_rev:
             subprocess.run(
                 ["git", "worktree", "add", "--detach", "-q", str(baseline_tree), args.baseline_rev],
                 cwd=ROOT,
@@ -161,7 +165,7 @@ def main() -> None:
                         flush=True,
                     )
         finally:
-            if not args.no_baseline:
+            if args.baseline_rev:
                 subprocess.run(
                     ["git", "worktree", "remove", "--force", str(baseline_tree)], cwd=ROOT, check=False
                 )
