@@ -43,6 +43,8 @@ import zstandard
 from pg_scratch import create_database, drop_database
 from sqlalchemy import select, text
 
+from app.api.schemas.common import validate_object
+from app.api.schemas.passages import PassageIn
 from app.clock import utc_now
 from app.config import Settings
 from app.db import trace_codec
@@ -104,7 +106,8 @@ def load(url: str, documents: list[dict], encoding: str) -> None:
         for document in documents:
             now = utc_now()
             with unit_of_work(factory) as session:
-                prepared = prepare_passage(document, registered, settings, now)
+                body = validate_object(PassageIn, document, "A passage")
+                prepared = prepare_passage(body, registered, settings.max_samples_per_trace, now)
                 assert store_passage(session, bridge_id, prepared, now).created
     finally:
         passages_repo.WRITE_ENCODING = trace_codec.DEFAULT_ENCODING
