@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from app.analysis.binning import velocity_bin
-from app.analysis.daf import dynamic_amplification, no_daf_reasons
+from app.analysis.daf import REASON_CONSTANT, dynamic_amplification, no_daf_reasons
 from app.analysis.prefilter import lowpass_zero_phase, min_samples_to_filter
 from app.analysis.static_estimate import filter_span_samples, moving_average_static
 from app.analysis.vehicle_class import DEFAULT_GROUP_GAP_M, vehicle_class
@@ -108,7 +108,16 @@ def analyse_passage(
             f"record of {strain.shape[1]} samples is shorter than the filter span of {span} samples "
             f"(one natural period at {f1_hz:g} Hz and {sampling_rate_hz:g} Hz sampling)"
         )
+    # Judged on the record as sent: a filter leaves rounding noise (~1e-12) on a constant row.
+    constant = np.ptp(strain, axis=1) == 0
     if prefilter_cutoff_hz is not None:
+        if not prefilter_cutoff_hz > f1_hz:
+            # Registration and PATCH check this once f1 is known; a bridge that estimated its f1
+            # after its cut-off was set is caught here, before the response is filtered away.
+            raise ValueError(
+                f"the bridge's pre-filter cut-off of {prefilter_cutoff_hz:g} Hz is not above its f1 of "
+                f"{f1_hz:g} Hz: it would remove the dynamic response; change prefilter_cutoff_hz"
+            )
         if not sampling_rate_hz > 2.0 * prefilter_cutoff_hz:
             raise ValueError(
                 f"{sampling_rate_hz:g} Hz sampling (Nyquist {sampling_rate_hz / 2:g} Hz) cannot honour "
@@ -124,8 +133,12 @@ def analyse_passage(
         strain = lowpass_zero_phase(strain, sampling_rate_hz, prefilter_cutoff_hz)
     static = moving_average_static(strain, span)
     daf = dynamic_amplification(strain, static)
+    daf[constant] = np.nan
     # Reasons only where a DAF is missing: the usual passage pays nothing for them.
-    reasons = no_daf_reasons(strain, static) if np.isnan(daf).any() else [None] * len(daf)
+    reasons: list[str | None] = [None] * len(daf)
+    if np.isnan(daf).any():
+        found = no_daf_reasons(strain, static)
+        reasons = [REASON_CONSTANT if c else r for r, c in zip(found, constant.tolist(), strict=True)]
     return PassageAnalysis(
         daf=daf,
         velocity_bin=velocity_bin(speed_m_s, velocity_bin_width_m_s),

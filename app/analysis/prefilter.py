@@ -156,6 +156,7 @@ def _sosfiltfilt(
     return np.asarray(y[..., ::-1][..., edge:-edge], dtype=np.float64)  # a view: no copy
 
 
+_MAX_DESIGNS = 256
 _SOS_CACHE: dict[tuple[float, float, int], tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
 
 
@@ -164,10 +165,13 @@ def _design(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Second-order sections and their unit-step steady state, once per (cut-off, rate, order).
 
-    The worker sees one or a few (cut-off, rate) pairs per bridge, so the cache stays small.
+    The worker sees one or a few (cut-off, rate) pairs per bridge; the rate comes from the
+    vendor, so a cache past `_MAX_DESIGNS` entries is emptied rather than left to grow.
     """
     key = (cutoff_hz, sampling_rate_hz, order)
     if key not in _SOS_CACHE:
+        if len(_SOS_CACHE) >= _MAX_DESIGNS:
+            _SOS_CACHE.clear()
         sos = np.asarray(
             scipy.signal.butter(order, cutoff_hz, btype="low", fs=sampling_rate_hz, output="sos")
         )

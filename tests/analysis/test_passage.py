@@ -53,3 +53,44 @@ def test_rejects_bad_records(strain):
 def test_rejects_non_positive_speed():
     with pytest.raises(ValueError):
         analyse_passage(np.ones((1, 10)), 1000.0, F1_HZ, 0.0, 0.3, [])
+
+
+def test_a_stuck_gauge_has_no_daf_with_or_without_the_pre_filter():
+    # The filter leaves ~1e-12 of rounding noise on a constant row: judged on the filtered
+    # record it would pass as a response of DAF 1.0 and enter baselines and windows.
+    passage = synthetic_passage(22.4, noise_microstrain=0.2, seed=4)
+    strain = passage.total_microstrain.copy()
+    strain[3] = 123.456
+    from app.analysis.daf import REASON_CONSTANT
+
+    for cutoff_hz in (None, 10.0):
+        result = analyse_passage(
+            strain, 1000.0, F1_HZ, 22.4, 0.3, PAPER_TRUCK_AXLE_SPACINGS_M, prefilter_cutoff_hz=cutoff_hz
+        )
+        assert np.isnan(result.daf[3]), cutoff_hz
+        assert result.no_daf_reasons[3] == REASON_CONSTANT
+        others = np.delete(result.daf, 3)
+        assert np.isfinite(others).all() and result.no_daf_reasons.count(None) == 14
+
+
+def test_a_cut_off_at_or_below_f1_is_refused_by_the_analysis():
+    # A bridge that estimated its f1 after its cut-off was set: registration could not check.
+    passage = synthetic_passage(22.4, noise_microstrain=0.2, seed=4)
+    with pytest.raises(ValueError, match="not above its f1"):
+        analyse_passage(
+            passage.total_microstrain,
+            1000.0,
+            F1_HZ,
+            22.4,
+            0.3,
+            PAPER_TRUCK_AXLE_SPACINGS_M,
+            prefilter_cutoff_hz=F1_HZ,
+        )
+
+
+def test_the_filter_design_cache_stays_bounded():
+    from app.analysis import prefilter
+
+    for k in range(prefilter._MAX_DESIGNS + 40):
+        prefilter._design(10.0, 1000.0 + k * 0.01, 4)
+    assert 0 < len(prefilter._SOS_CACHE) <= prefilter._MAX_DESIGNS
