@@ -201,16 +201,6 @@ def _cell_z(
     return z, used
 
 
-def _score_from_q(q: float, k: int, calibration: ScoreCalibration) -> DamageScore:
-    if k == 0:
-        return DamageScore(score=None, p_value=None, q=0.0, n_cells=0)
-    scale = calibration.dispersion / calibration.mean_z2
-    dof = calibration.mean_z2**2 * k / calibration.dispersion
-    p = float(special.gammaincc(dof / 2.0, q / scale / 2.0))  # chi2.sf, without the wrapper's cost
-    score = MAX_SCORE if p <= 0.0 else min(MAX_SCORE, float(-special.ndtri(p)))
-    return DamageScore(score=score, p_value=p, q=float(q), n_cells=int(k))
-
-
 def damage_score(
     window_count: ArrayLike,
     window_mean: ArrayLike,
@@ -257,29 +247,37 @@ def damage_score(
     0.3679
     """
     w_count = np.asarray(window_count, dtype=np.float64)
-    z, used = _cell_z(
-        w_count,
-        np.asarray(window_mean, dtype=np.float64),
-        np.asarray(baseline_count, dtype=np.float64),
-        np.asarray(baseline_mean, dtype=np.float64),
-        np.asarray(residual_sd, dtype=np.float64).reshape(-1),
-        min_window_passages,
-        min_baseline_passages,
-    )
     if len(sensor_groups) != w_count.shape[0]:
         raise ValueError("sensor_groups needs one entry per sensor row")
-    z2 = z**2
-    q_by_sensor = z2.sum(axis=1)
-    k_by_sensor = used.sum(axis=1)
-    groups = np.asarray(list(sensor_groups), dtype=object)
+    # One window is a batch of one: the statistic has a single implementation, `damage_scores`.
+    many = damage_scores(
+        w_count[np.newaxis],
+        np.asarray(window_mean, dtype=np.float64)[np.newaxis],
+        baseline_count,
+        baseline_mean,
+        residual_sd,
+        sensor_groups,
+        calibration,
+        min_window_passages=min_window_passages,
+        min_baseline_passages=min_baseline_passages,
+    )
+    overall = _one_score(many.score[0], many.p_value[0], many.q[0], many.n_cells[0])
     by_group = {
-        g: _score_from_q(
-            float(q_by_sensor[groups == g].sum()), int(k_by_sensor[groups == g].sum()), calibration
+        g: _one_score(
+            many.score_by_group[0, j],
+            many.p_value_by_group[0, j],
+            many.q_by_group[0, j],
+            many.n_cells_by_group[0, j],
         )
-        for g in dict.fromkeys(sensor_groups)
+        for j, g in enumerate(many.groups)
     }
-    overall = _score_from_q(float(q_by_sensor.sum()), int(k_by_sensor.sum()), calibration)
     return overall, by_group
+
+
+def _one_score(score: float, p_value: float, q: float, n_cells: int) -> DamageScore:
+    if n_cells == 0:
+        return DamageScore(score=None, p_value=None, q=0.0, n_cells=0)
+    return DamageScore(score=float(score), p_value=float(p_value), q=float(q), n_cells=int(n_cells))
 
 
 @dataclass(frozen=True)
@@ -292,7 +290,7 @@ class WindowsDamageScore:
     n_cells : ndarray of int, shape (n_windows,)
     groups : tuple of str
         Sensor groups in order of first appearance.
-    score_by_group, n_cells_by_group : ndarray, shape (n_windows, n_groups)
+    score_by_group, p_value_by_group, q_by_group, n_cells_by_group : ndarray, shape (n_windows, n_groups)
     """
 
     score: NDArray[np.float64]
@@ -302,6 +300,8 @@ class WindowsDamageScore:
     groups: tuple[str, ...]
     score_by_group: NDArray[np.float64]
     n_cells_by_group: NDArray[np.int64]
+    p_value_by_group: NDArray[np.float64]
+    q_by_group: NDArray[np.float64]
 
 
 def _scores_from_q(
@@ -369,8 +369,10 @@ def damage_scores(
     k_by_group = (k_by_sensor @ member.T).round().astype(np.int64)
     q, k = q_by_sensor.sum(axis=1), k_by_sensor.sum(axis=1).astype(np.int64)
     score, p_value = _scores_from_q(q, k, calibration)
-    score_by_group, _ = _scores_from_q(q_by_group, k_by_group, calibration)
-    return WindowsDamageScore(score, p_value, q, k, groups, score_by_group, k_by_group)
+    score_by_group, p_by_group = _scores_from_q(q_by_group, k_by_group, calibration)
+    return WindowsDamageScore(
+        score, p_value, q, k, groups, score_by_group, k_by_group, p_by_group, q_by_group
+    )
 
 
 def di_noise_floor_percents(
@@ -431,20 +433,14 @@ def di_noise_floor_percent(
     >>> round(di_noise_floor_percent([[4]], [[4]], [[1.1]], [0.05], [[True]]), 1)
     28.2
     """
-    mask = np.asarray(used, dtype=bool)
-    if not mask.any():
-        return None
-    n_w = np.asarray(window_count, dtype=np.float64)
-    n_b = np.asarray(baseline_count, dtype=np.float64)
-    increment = np.abs(np.asarray(baseline_mean, dtype=np.float64) - 1.0)
-    sd = np.asarray(residual_sd, dtype=np.float64).reshape(-1, 1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        expected = np.sqrt(2.0 / np.pi) * sd * np.sqrt(1.0 / n_w + 1.0 / n_b) / increment
-    expected = np.where(mask, expected, 0.0)
-    cells = mask.sum(axis=1)
-    sensors = cells > 0
-    per_sensor = expected[sensors].sum(axis=1) / cells[sensors]
-    return float(per_sensor.mean() * 100.0)
+    floor = di_noise_floor_percents(
+        np.asarray(window_count, dtype=np.float64)[np.newaxis],
+        baseline_count,
+        baseline_mean,
+        residual_sd,
+        np.asarray(used, dtype=bool)[np.newaxis],
+    )[0]
+    return None if np.isnan(floor) else float(floor)
 
 
 def _cell_sums(

@@ -22,7 +22,6 @@ from sqlalchemy.orm import Session
 from app.alerts.evaluation import on_windows_recomputed as on_windows_changed
 from app.analysis.damage_index import WindowsDamageIndex, damage_index_from_sums
 from app.analysis.damage_score import (
-    MAX_SCORE,
     UNCALIBRATED,
     ScoreCalibration,
     damage_scores,
@@ -196,12 +195,6 @@ def calibration_of(bins: BinArrays) -> ScoreCalibration:
     return ScoreCalibration(c.mean_z2, c.dispersion, c.n_pseudo_windows, c.passages_per_window)
 
 
-def _bounded_score(score: float | None) -> float | None:
-    # p = 1 (Q = 0: a window identical to its baseline) is a score of minus infinity,
-    # which JSON cannot carry; -MAX_SCORE says the same.
-    return None if score is None else max(-MAX_SCORE, score)
-
-
 def compute_scores(
     layout: SensorLayout,
     rules: DiRules,
@@ -261,13 +254,11 @@ def compute_scores(
     floors = di_noise_floor_percents(w_count, b_count, b_mean, residual_sd, di_used)
     has_cells = (scores.n_cells > 0).tolist()
     by_group = [
-        {g: _bounded_score(_finite_or_none(v)) for g, v in zip(scores.groups, row, strict=True)}
-        if used
-        else None
+        {g: _finite_or_none(v) for g, v in zip(scores.groups, row, strict=True)} if used else None
         for row, used in zip(scores.score_by_group.tolist(), has_cells, strict=True)
     ]
     return WindowScores(
-        score=[_bounded_score(_finite_or_none(v)) for v in scores.score.tolist()],
+        score=[_finite_or_none(v) for v in scores.score.tolist()],
         p_value=[_finite_or_none(v) for v in scores.p_value.tolist()],
         by_group=by_group,
         n_cells=scores.n_cells.tolist(),
