@@ -18,24 +18,21 @@ import os
 import statistics
 import sys
 import time
-from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_worker import BATCH, SNAPSHOT, T0, load, run_in_process
+from bench_worker import BATCH, load_with_baseline, run_in_process
 from pg_scratch import create_database, drop_database
-from sqlalchemy import select, text
+from sqlalchemy import select
 
-from app.config import Settings
 from app.db.engine import build_engine, session_factory, unit_of_work
 from app.db.models import Baseline, Bridge
 from app.db.repositories.baselines import baseline_bin_arrays
 from app.db.repositories.windows import accumulator_arrays, window_starts_of
 from app.services import damage_index
-from app.services.baselines import calibrate, create_baseline
-from app.worker.loop import Worker
+from app.services.baselines import calibrate
 
 TARGET_OVERHEAD = 0.10
 
@@ -51,25 +48,9 @@ def main() -> None:
     admin = build_engine(url)
     factory = session_factory(engine)
     try:
-        print(f"loading {n} passages of 15 x 2000 samples into PostgreSQL ...", flush=True)
-        bridge_id = load(factory, n)
-        with engine.begin() as connection:
-            connection.execute(text(SNAPSHOT))
-        Worker(factory, Settings(database_url=url, worker_batch_size=50)).drain()
-        with unit_of_work(factory) as session:
-            bridge = session.get(Bridge, bridge_id)
-            assert bridge is not None
-            create_baseline(
-                session,
-                bridge,
-                name="first 10 days",
-                start=T0,
-                end=T0 + timedelta(days=10),
-                vehicle_class=None,
-                activate=True,
-                include_multiple_presence=False,
-                now=datetime.now(UTC),
-            )
+        bridge_id = load_with_baseline(
+            engine, factory, url, n, baseline_days=10, baseline_name="first 10 days"
+        )
         calibration_s = []
         with unit_of_work(factory) as session:
             bridge = session.get(Bridge, bridge_id)

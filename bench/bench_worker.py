@@ -124,6 +124,33 @@ RESET = """
 """
 
 
+def load_with_baseline(  # type: ignore[no-untyped-def]
+    engine: Engine, factory, url: str, n: int, *, baseline_days: int, baseline_name: str
+) -> int:
+    """Load `n` passages, snapshot them for `reset`, process them once and activate a baseline
+    over their first `baseline_days`, so every timed batch recomputes DI and score. The bridge id."""
+    print(f"loading {n} passages of 15 x {N_SAMPLES} samples into PostgreSQL ...", flush=True)
+    bridge_id = load(factory, n)
+    with engine.begin() as connection:
+        connection.execute(text(SNAPSHOT))
+    Worker(factory, Settings(database_url=url, worker_batch_size=50)).drain()
+    with unit_of_work(factory) as session:
+        bridge = session.get(Bridge, bridge_id)
+        assert bridge is not None
+        create_baseline(
+            session,
+            bridge,
+            name=baseline_name,
+            start=T0,
+            end=T0 + timedelta(days=baseline_days),
+            vehicle_class=None,
+            activate=True,
+            include_multiple_presence=False,
+            now=datetime.now(UTC),
+        )
+    return bridge_id
+
+
 def reset(engine: Engine) -> None:
     """Back to a full queue of the live passages; stored (seeded) data as it was seeded."""
     with engine.begin() as connection:
@@ -384,25 +411,7 @@ def main() -> None:
     admin = build_engine(url)
     factory = session_factory(engine)
     try:
-        print(f"loading {n} passages of 15 x {N_SAMPLES} samples into PostgreSQL ...", flush=True)
-        bridge_id = load(factory, n)
-        with engine.begin() as connection:
-            connection.execute(text(SNAPSHOT))
-        Worker(factory, Settings(database_url=url, worker_batch_size=50)).drain()
-        with unit_of_work(factory) as session:
-            bridge = session.get(Bridge, bridge_id)
-            assert bridge is not None
-            create_baseline(
-                session,
-                bridge,
-                name="day 0",
-                start=T0,
-                end=T0 + timedelta(days=3),
-                vehicle_class=None,
-                activate=True,
-                include_multiple_presence=False,
-                now=datetime.now(UTC),
-            )
+        bridge_id = load_with_baseline(engine, factory, url, n, baseline_days=3, baseline_name="day 0")
 
         def median_of(measure):  # type: ignore[no-untyped-def]
             runs = [measure() for _ in range(args.repeat)]
