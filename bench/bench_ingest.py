@@ -36,6 +36,7 @@ import sys
 import tempfile
 import time
 import uuid
+from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
@@ -47,6 +48,7 @@ import numpy as np
 import orjson
 from pg_scratch import create_database, drop_database
 from pydantic import BaseModel, ConfigDict
+from sqlalchemy import text
 
 from app.api.passages import _ingest_and_commit
 from app.api.schemas.bridges import BridgeCreate
@@ -339,15 +341,26 @@ def parse_step_ms(bodies: list[bytes]) -> tuple[float, float]:
     return results[0], results[1]
 
 
-def floor_cpu_ms(database_url: str, n: int, label: str, encoding: str = "json") -> float:
-    """CPU ms per passage of the work itself, in this process, without HTTP: the route's own
-    steps (value count, parse, validate, encode, insert and commit, on the same database).
+@dataclass(frozen=True)
+class Floor:
+    """Per passage, ms: this process's CPU, its PostgreSQL backend's CPU, and wall time."""
+
+    cpu_ms: float
+    backend_cpu_ms: float
+    wall_ms: float
+
+
+def floor_cpu_ms(database_url: str, n: int, label: str, encoding: str = "json") -> Floor:
+    """The work itself per passage, in this process, without HTTP: the route's own steps
+    (value count, parse, validate, encode, insert and commit, on the same database).
 
     The floor the issue states, "parse + validate + encode + insert": the server's CPU per
-    passage over it is what HTTP, the middleware and the thread hop add.
+    passage over it is what HTTP, the middleware and the thread hop add. Beside it, the CPU of
+    the one PostgreSQL backend serving it, and the wall time (their sum less the wall time is
+    what waiting on the commit costs).
     """
     settings = Settings(database_url=database_url)
-    engine = build_engine(database_url)
+    engine = build_engine(database_url, pool_size=1)
     factory = session_factory(engine)
     try:
         with unit_of_work(factory) as session:
@@ -362,10 +375,20 @@ def floor_cpu_ms(database_url: str, n: int, label: str, encoding: str = "json") 
 
         for raw in bodies[:10]:
             ingest(raw)
-        started = time.process_time()
+        with engine.connect() as connection:  # the pool's one connection: the one ingest uses
+            backend_pid = int(connection.scalar(text("SELECT pg_backend_pid()")))
+        backend_before, started, wall_started = (
+            _process_cpu_s(backend_pid),
+            time.process_time(),
+            time.perf_counter(),
+        )
         for raw in bodies[10:]:
             ingest(raw)
-        return 1e3 * (time.process_time() - started) / n
+        return Floor(
+            cpu_ms=1e3 * (time.process_time() - started) / n,
+            backend_cpu_ms=1e3 * (_process_cpu_s(backend_pid) - backend_before) / n,
+            wall_ms=1e3 * (time.perf_counter() - wall_started) / n,
+        )
     finally:
         engine.dispose()
 
@@ -395,7 +418,7 @@ def main() -> None:
     )
 
     rows: list[tuple[str, dict[str, float]]] = []
-    floors: dict[str, float] = {}
+    floors: dict[str, Floor] = {}
     database = postgres_database()
     if database is not None:
         name, url = database
@@ -455,11 +478,12 @@ def main() -> None:
     print(f"{'target':<22}{TARGET_PER_S:>12.1f}")
     print(f"{'target, f32le-b64':<22}{TARGET_COMPACT_PER_S:>12.1f}{'':>30}{'<= half of JSON':>24}")
     by_label = dict(rows)
-    for label, floor_ms in floors.items():
-        ratio = by_label[label]["server_cpu_ms"] / floor_ms
+    for label, floor in floors.items():
+        ratio = by_label[label]["server_cpu_ms"] / floor.cpu_ms
         print(
-            f"{label}: floor (parse + validate + encode + insert, in-process, no HTTP) {floor_ms:.2f} ms "
-            f"CPU per passage; server / floor {ratio:.2f}x (target <= {TARGET_FLOOR_RATIO}x)"
+            f"{label}: floor (parse + validate + encode + insert, in-process, no HTTP) {floor.cpu_ms:.2f} ms "
+            f"CPU per passage (its PostgreSQL backend {floor.backend_cpu_ms:.2f} ms, wall {floor.wall_ms:.2f} ms); "
+            f"server / floor {ratio:.2f}x (target <= {TARGET_FLOOR_RATIO}x)"
         )
     if "PostgreSQL" in by_label:
         json_row, b64_row = by_label["PostgreSQL"], by_label["PostgreSQL, f32le-b64"]
