@@ -40,6 +40,7 @@ def dynamic_amplification(
     *,
     min_static_fraction: float = DEFAULT_MIN_STATIC_FRACTION,
     min_static_microstrain: float = DEFAULT_MIN_STATIC_MICROSTRAIN,
+    constant: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
     """DAF of each sensor: maximum total strain over maximum static strain.
 
@@ -53,6 +54,10 @@ def dynamic_amplification(
         Relative threshold on ``max static_i`` against the passage's largest ``|static|``.
     min_static_microstrain : float, optional
         Absolute threshold on ``max static_i``, microstrain.
+    constant : array_like of bool, shape (n_sensors,), optional
+        Which traces are constant (no DAF). Default: judged on `total`; a caller that filtered
+        the record passes the mask of the record as sent, since a filter leaves rounding noise
+        (~1e-12) on a constant trace.
 
     Returns
     -------
@@ -77,9 +82,15 @@ def dynamic_amplification(
     threshold = max(min_static_fraction * reference, min_static_microstrain)
     daf = np.full(peak_static.shape, np.nan)
     # A constant trace (a gauge stuck at an offset) has a "static peak" and no response at all.
-    valid = (peak_static > threshold) & (np.ptp(total_2d, axis=-1) > 0)
+    valid = (peak_static > threshold) & ~_constant_rows(total_2d, constant)
     daf[valid] = peak_total[valid] / peak_static[valid]
     return daf
+
+
+def _constant_rows(total_2d: NDArray[np.floating], constant: ArrayLike | None) -> NDArray[np.bool_]:
+    if constant is None:
+        return np.ptp(total_2d, axis=-1) == 0
+    return np.asarray(constant, dtype=bool).reshape(total_2d.shape[:-1])
 
 
 REASON_CONSTANT = "constant trace: no strain recorded, a dead or disconnected gauge?"
@@ -93,6 +104,7 @@ def no_daf_reasons(
     *,
     min_static_fraction: float = DEFAULT_MIN_STATIC_FRACTION,
     min_static_microstrain: float = DEFAULT_MIN_STATIC_MICROSTRAIN,
+    constant: ArrayLike | None = None,
 ) -> list[str | None]:
     """Why each sensor of `dynamic_amplification` has no DAF (None where it has one).
 
@@ -104,7 +116,7 @@ def no_daf_reasons(
 
     Parameters
     ----------
-    total, static, min_static_fraction, min_static_microstrain
+    total, static, min_static_fraction, min_static_microstrain, constant
         As `dynamic_amplification`.
 
     Returns
@@ -126,14 +138,15 @@ def no_daf_reasons(
             static_2d,
             min_static_fraction=min_static_fraction,
             min_static_microstrain=min_static_microstrain,
+            constant=constant,
         )
     )
     reference = float(np.max(np.abs(static_2d))) if static_2d.size else 0.0
     threshold = max(min_static_fraction * reference, min_static_microstrain)
-    constant = np.ptp(total_2d, axis=-1) == 0
+    flat_rows = _constant_rows(total_2d, constant)
     no_tension = -static_2d.min(axis=-1) > threshold
     small = REASON_SMALL_STATIC.format(percent=100 * min_static_fraction)
     return [
         None if ok else REASON_CONSTANT if flat else REASON_NO_TENSION if negative else small
-        for ok, flat, negative in zip(defined, constant, no_tension, strict=True)
+        for ok, flat, negative in zip(defined, flat_rows, no_tension, strict=True)
     ]

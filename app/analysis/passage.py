@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from app.analysis.binning import velocity_bin
-from app.analysis.daf import REASON_CONSTANT, dynamic_amplification, no_daf_reasons
+from app.analysis.daf import dynamic_amplification, no_daf_reasons
 from app.analysis.prefilter import lowpass_zero_phase, min_samples_to_filter
 from app.analysis.static_estimate import filter_span_samples, moving_average_static
 from app.analysis.vehicle_class import DEFAULT_GROUP_GAP_M, vehicle_class
@@ -132,13 +132,9 @@ def analyse_passage(
             )
         strain = lowpass_zero_phase(strain, sampling_rate_hz, prefilter_cutoff_hz)
     static = moving_average_static(strain, span)
-    daf = dynamic_amplification(strain, static)
-    daf[constant] = np.nan
+    daf = dynamic_amplification(strain, static, constant=constant)
     # Reasons only where a DAF is missing: the usual passage pays nothing for them.
-    reasons: list[str | None] = [None] * len(daf)
-    if np.isnan(daf).any():
-        found = no_daf_reasons(strain, static)
-        reasons = [REASON_CONSTANT if c else r for r, c in zip(found, constant.tolist(), strict=True)]
+    reasons = no_daf_reasons(strain, static, constant=constant) if np.isnan(daf).any() else [None] * len(daf)
     return PassageAnalysis(
         daf=daf,
         velocity_bin=velocity_bin(speed_m_s, velocity_bin_width_m_s),
