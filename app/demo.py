@@ -34,6 +34,7 @@ import uvicorn
 from sqlalchemy.engine import make_url
 
 from app.alerts.demo_receiver import DemoReceiver, setup_demo_alerting
+from app.clock import iso_utc
 from app.config import Settings
 from app.logs import JsonFormatter
 
@@ -58,10 +59,6 @@ def _utc(moment: datetime) -> str:
 
 def _parse(text: str) -> datetime:
     return datetime.fromisoformat(text.replace("Z", "+00:00"))
-
-
-def _iso(moment: datetime) -> str:
-    return moment.astimezone(UTC).isoformat().replace("+00:00", "Z")
 
 
 def _fmt(value: float | None, unit: str = "", digits: int = 1) -> str:
@@ -220,7 +217,8 @@ class Story:
         """No passage measured before ``end`` still waits for the worker."""
         for status in ("queued", "processing"):
             response = client.get(
-                f"/v1/bridges/{bridge_id}/passages", params={"status": status, "end": _iso(end), "limit": 1}
+                f"/v1/bridges/{bridge_id}/passages",
+                params={"status": status, "end": iso_utc(end), "limit": 1},
             )
             response.raise_for_status()
             if response.json()["items"]:
@@ -231,7 +229,7 @@ class Story:
         now = datetime.now(UTC)
         params: dict[str, Any] = {"limit": 2000}
         if self.printed_until is not None:
-            params["start"] = _iso(self.printed_until)
+            params["start"] = iso_utc(self.printed_until)
         response = client.get(f"/v1/bridges/{bridge_id}/damage-index", params=params)
         response.raise_for_status()
         closed = [
@@ -298,8 +296,8 @@ class Story:
         """Baseline over phase 1; the service answers 409 until the worker is through it."""
         body = {
             "name": f"healthy {started:%Y-%m-%d %H:%M:%S}",
-            "start": _iso(started),
-            "end": _iso(datetime.now(UTC)),
+            "start": iso_utc(started),
+            "end": iso_utc(datetime.now(UTC)),
             "activate": True,
         }
         while not self.stop.is_set():

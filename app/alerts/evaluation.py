@@ -29,6 +29,7 @@ from sqlalchemy.orm import Session
 from app.alerts.indicators import indicator_value, score_threshold_for
 from app.alerts.rules import Observation, State, Thresholds, Transition, step
 from app.alerts.signing import new_message_id
+from app.clock import iso_utc
 from app.db.models import Bridge, DamageWindow
 from app.db.repositories import alerts as repo
 from app.db.repositories import webhooks as webhook_repo
@@ -268,7 +269,7 @@ def record_transition(
 
 
 def _iso(moment: datetime | None) -> str | None:
-    return moment.isoformat().replace("+00:00", "Z") if moment is not None else None
+    return iso_utc(moment) if moment is not None else None
 
 
 def alert_payload(

@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session
 from app.alerts import signing, targets
 from app.alerts.indicators import Indicator
 from app.alerts.rules import State
+from app.clock import iso_utc
 from app.config import Settings
 from app.db.models import AlertEvent, AlertRule, Bridge, WebhookDelivery, WebhookEndpoint
 from app.db.repositories import alerts as repo
@@ -260,7 +261,7 @@ def send_test(session: Session, bridge: Bridge, endpoint_id: int, now: datetime)
     endpoint = require_endpoint(session, bridge.id, endpoint_id)
     if not endpoint.enabled:
         raise Conflict("This endpoint is disabled; enable it first.")
-    stamp = now.isoformat().replace("+00:00", "Z")
+    stamp = iso_utc(now)
     body = json.dumps(
         {
             "type": "test",

@@ -12,6 +12,8 @@ from typing import Any, Literal
 from fastapi import Request
 from fastapi.responses import Response
 
+from app.clock import iso_utc
+
 CSV_MEDIA_TYPE = "text/csv"
 Format = Literal["json", "csv"]
 
@@ -28,7 +30,7 @@ def _cell(value: Any) -> Any:
     if value is None:
         return ""
     if isinstance(value, datetime):
-        return value.isoformat().replace("+00:00", "Z")
+        return iso_utc(value)
     if isinstance(value, float) and not math.isfinite(value):
         return ""
     if isinstance(value, bool):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Annotated
 
 import orjson
@@ -13,6 +12,7 @@ from app.api.deps import BridgeId, ReadSessionDep
 from app.api.schemas.baselines import VehicleClass
 from app.api.schemas.common import UtcDatetime, check_period
 from app.api.schemas.damage import DafPattern, DamageIndexPage
+from app.clock import iso_utc
 from app.services import views
 from app.services.bridges import require_bridge
 
@@ -22,10 +22,6 @@ MAX_WINDOWS_PAGE = 2000
 
 Start = Annotated[UtcDatetime | None, Query(description="ISO 8601 with a zone; inclusive.")]
 End = Annotated[UtcDatetime | None, Query(description="ISO 8601 with a zone; exclusive.")]
-
-
-def _iso_z(moment: datetime) -> str:
-    return moment.isoformat().replace("+00:00", "Z")
 
 
 @router.get("/damage-index", response_model=DamageIndexPage, responses={404: {}, 422: {}})
@@ -65,7 +61,7 @@ def _windows_json(page: views.WindowPage) -> bytes:
         "min_dynamic_increment": page.min_dynamic_increment,
         "damage_score_threshold": page.damage_score_threshold,
         "windows": page.windows,
-        "next": _iso_z(page.next_start) if page.next_start else None,
+        "next": iso_utc(page.next_start) if page.next_start else None,
     }
     return orjson.dumps(document, option=orjson.OPT_UTC_Z)
 
@@ -98,7 +94,7 @@ def _windows_csv(bridge_id: int, page: views.WindowPage) -> Response:
         ]
         for w in page.windows
     ]
-    headers = {"X-Next-Cursor": _iso_z(page.next_start)} if page.next_start else None
+    headers = {"X-Next-Cursor": iso_utc(page.next_start)} if page.next_start else None
     return csv_response(columns, rows, f"bridge-{bridge_id}-damage-index.csv", headers)
 
 
