@@ -382,16 +382,7 @@ class AuditLog:
             return 0
         try:
             with unit_of_work(self.factory) as session:
-                for key_id, prefix, action, target, status, at in events:
-                    key_repo.add_audit_event(
-                        session,
-                        key_id=key_id,
-                        key_prefix=prefix,
-                        action=action,
-                        target=target,
-                        status=status,
-                        at=at,
-                    )
+                key_repo.add_audit_events(session, events)
         except Exception:
             for event in events:
                 self._queue.put(event)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -70,15 +71,34 @@ def build_engine(
         if make_url(url).database in (None, "", ":memory:"):
             pool = {}  # an in-memory database is one connection (SingletonThreadPool)
         engine = create_engine(
-            url, connect_args={"check_same_thread": False}, json_deserializer=orjson.loads, **pool
+            url,
+            connect_args={"check_same_thread": False},
+            json_serializer=json_text,
+            json_deserializer=orjson.loads,
+            **pool,
         )
         _configure_sqlite(engine, sqlite_busy_timeout_ms)
         return engine
     # No pre-ping: it costs a round trip on every checkout (a tenth of an ingestion's
     # CPU). A connection the server dropped fails once, SQLAlchemy then invalidates the
     # pool, and the client gets a 503 to retry; recycling keeps idle ones from going stale.
-    # orjson parses the JSON columns (two per window row; a page is a year of rows) faster than json.
-    return create_engine(url, pool_recycle=1800, json_deserializer=orjson.loads, **pool)
+    # orjson parses the JSON columns (two per window row; a page is a year of rows) faster than
+    # json, and writes them (three per ingested passage) in a tenth of json.dumps' time.
+    return create_engine(
+        url, pool_recycle=1800, json_serializer=json_text, json_deserializer=orjson.loads, **pool
+    )
+
+
+def json_text(value: object) -> str:
+    """A JSON column's text: orjson's, or the standard library's for what orjson refuses.
+
+    orjson writes ``NaN`` as ``null`` where ``json.dumps`` writes the invalid ``NaN``; both
+    databases would refuse or mangle that anyway, so no stored value changes meaning.
+    """
+    try:
+        return orjson.dumps(value, option=orjson.OPT_NON_STR_KEYS | orjson.OPT_SERIALIZE_NUMPY).decode()
+    except TypeError:
+        return json.dumps(value)
 
 
 def session_factory(engine: Engine) -> sessionmaker[Session]:

@@ -372,6 +372,27 @@ def test_the_split_trace_parser_turns_each_trace_into_an_array() -> None:
     assert _plain(parsed) == body
 
 
+@pytest.mark.parametrize(
+    ("trace", "is_array"),
+    [
+        (b"[1, -2.5, 3e2, 4E-1, 0]", True),  # numbers only: an array, by the byte scan
+        (b"[1.5, true]", False),  # a boolean is no number, though True == 1.0 in Python
+        (b"[false]", False),
+        (b"[1, null]", False),
+        (b'[1, "2"]', False),
+    ],
+)
+def test_a_trace_becomes_an_array_only_if_it_holds_numbers_only(trace: bytes, is_array: bool) -> None:
+    import numpy as np
+    import orjson
+
+    parsed = json_body.parse_passage_json(b'{"strain_microstrain": {"A1": %s}}' % trace)
+    series = parsed["strain_microstrain"]["A1"]
+    assert isinstance(series, np.ndarray) is is_array
+    if not is_array:  # left as parsed, for the validation to name the bad sample
+        assert [type(v) for v in series] == [type(v) for v in orjson.loads(trace)]
+
+
 def test_the_split_trace_parser_agrees_with_orjson_on_generated_bodies() -> None:
     import json
 

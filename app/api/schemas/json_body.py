@@ -176,10 +176,30 @@ def _batch_items(rest: Any) -> list[dict[str, Any]] | None:
     return [item for item in items if isinstance(item, dict)] if isinstance(items, list) else None
 
 
-def _numbers_as_array(series: Any) -> Any:
-    if isinstance(series, list) and set(map(type, series)) <= {float, int}:
+#: The bytes a JSON array of numbers is written with; ``true``, ``false``, ``null`` and strings
+#: need others (``t``, ``a``, ``n``, ``"``), so an array spelt with these alone holds only numbers
+#: or nested arrays of them.
+_NUMBER_ARRAY_BYTES = b"0123456789.eE+-,[] \t\n\r"
+
+
+def _numbers_as_array(series: Any, text: bytes | memoryview) -> Any:
+    """`series` (orjson's parse of `text`) as a float64 array if it is a flat list of numbers.
+
+    A C-level scan of the raw bytes (``bytes.translate``) proves there are no booleans, nulls
+    or strings, so the per-element type check (``set(map(type, ...))``, about as costly as the
+    parse itself) is needed only for arrays spelt with other bytes; a nested list then fails
+    the conversion. Anything not a flat list of numbers is left for the validation to name.
+    """
+    if not isinstance(series, list):
+        return series
+    if not bytes(text).translate(None, _NUMBER_ARRAY_BYTES):
+        try:
+            return np.fromiter(series, dtype=np.float64, count=len(series))
+        except (TypeError, ValueError):
+            return series  # a nested array
+    if set(map(type, series)) <= {float, int}:
         return np.array(series, dtype=np.float64)
-    return series  # not a list of numbers: left for the validation to name what is wrong
+    return series
 
 
 def _parse_with_split_traces(
@@ -254,7 +274,8 @@ def _traces_after_key(
         if code in traces or array_end < 0:
             return None
         try:
-            traces[code] = _numbers_as_array(orjson.loads(view[array_start : array_end + 1]))
+            text = view[array_start : array_end + 1]
+            traces[code] = _numbers_as_array(orjson.loads(text), text)
         except orjson.JSONDecodeError:
             return None
         after = _AFTER_TRACE.match(body, array_end + 1)

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from datetime import datetime
 
-from sqlalchemy import select, update
+from sqlalchemy import insert, select, update
 from sqlalchemy.orm import Session
 
 from app.db.models import ApiKey, AuditEvent
@@ -43,21 +44,28 @@ def touch_last_used(session: Session, key_id: int, at: datetime) -> None:
     session.execute(update(ApiKey).where(ApiKey.id == key_id).values(last_used_at=at))
 
 
-def add_audit_event(
-    session: Session,
-    *,
-    key_id: int | None,
-    key_prefix: str | None,
-    action: str,
-    target: str,
-    status: int,
-    at: datetime,
+def add_audit_events(
+    session: Session, events: Sequence[tuple[int | None, str | None, str, str, int, datetime]]
 ) -> None:
-    session.add(
-        AuditEvent(
-            api_key_id=key_id, key_prefix=key_prefix, action=action, target=target[:500], status=status, at=at
-        )
-    )
+    """Store write actions, each ``(key id, key prefix, action, target, status, at)``.
+
+    One Core multi-row INSERT: the API audits every write request, ingestion included, so
+    building an ORM object per event and flushing it (~0.1 ms each) would tax every passage.
+    """
+    if not events:
+        return
+    rows = [
+        {
+            "api_key_id": key_id,
+            "key_prefix": prefix,
+            "action": action,
+            "target": target[:500],
+            "status": status,
+            "at": at,
+        }
+        for key_id, prefix, action, target, status, at in events
+    ]
+    session.execute(insert(AuditEvent), rows)
 
 
 def audit_events_after(session: Session, after_id: int | None, limit: int) -> list[AuditEvent]:
