@@ -10,7 +10,6 @@ with ``Connection: close``.
 from __future__ import annotations
 
 import asyncio
-import time
 
 import orjson
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -60,10 +59,12 @@ class _BodyClock:
         if self.done:
             return await self._receive()  # after the body only a disconnect can come
         if self.deadline is None:
-            self.deadline = time.monotonic() + self.timeout_s
-        remaining = max(self.deadline - time.monotonic(), 0.0)
+            self.deadline = asyncio.get_running_loop().time() + self.timeout_s
+        # One timer handle per chunk; ``asyncio.wait_for`` would wrap each chunk's read in a
+        # task of its own (a 400 KB passage arrives in about six chunks).
         try:
-            message = await asyncio.wait_for(self._receive(), remaining)
+            async with asyncio.timeout_at(self.deadline):
+                message = await self._receive()
         except TimeoutError:
             self.timed_out = True
             raise BodyTimeout(f"The request body did not arrive within {self.timeout_s:g} s.") from None
