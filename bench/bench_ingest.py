@@ -14,6 +14,8 @@ passage of the server process and of the client, beside:
   float32 (``strain_encoding: "f32le-base64"``, run beside the JSON one on the same database),
   400 passages/s at no more than half the JSON path's server CPU per passage;
 * the same server on SQLite (a baseline measured in the same run);
+* the same server on asyncio's selector event loop (``--loop asyncio``), the baseline of
+  uvicorn's default here, uvloop (a dependency since it cut the JSON path's server CPU);
 * the parse step alone, per passage: FastAPI's default body path (``json.loads`` + pydantic on
   Python objects, ``list[float]``) against ours (orjson + strict model + float32 array).
 
@@ -434,6 +436,21 @@ def main() -> None:
                     run_http("pg-b64", url, args.passages, args.concurrency, encoding="f32le-base64"),
                 )
             )
+            # The same server on asyncio's own event loop, the baseline uvloop replaced.
+            for encoding, label in (("json", ""), ("f32le-base64", ", f32le-b64")):
+                rows.append(
+                    (
+                        f"PostgreSQL{label}, asyncio",
+                        run_http(
+                            f"pg-{encoding}-asyncio",
+                            url,
+                            args.passages,
+                            args.concurrency,
+                            ("--loop", "asyncio"),
+                            encoding=encoding,
+                        ),
+                    )
+                )
             rows.append(
                 (
                     "PostgreSQL, httpx",
@@ -467,16 +484,16 @@ def main() -> None:
             rows.append(("SQLite (baseline)", run_http("sqlite", url, args.passages, args.concurrency)))
 
     print(
-        f"{'database, client':<22}{'passages/s':>12}{'p50 ms':>10}{'p95 ms':>10}{'body KB':>10}"
+        f"{'database, client':<32}{'passages/s':>12}{'p50 ms':>10}{'p95 ms':>10}{'body KB':>10}"
         f"{'server CPU ms/passage':>24}{'client CPU ms/passage':>24}"
     )
     for label, row in rows:
         print(
-            f"{label:<22}{row['per_s']:>12.1f}{row['p50_ms']:>10.1f}{row['p95_ms']:>10.1f}{row['body_kb']:>10.0f}"
+            f"{label:<32}{row['per_s']:>12.1f}{row['p50_ms']:>10.1f}{row['p95_ms']:>10.1f}{row['body_kb']:>10.0f}"
             f"{row['server_cpu_ms']:>24.2f}{row['client_cpu_ms']:>24.2f}"
         )
-    print(f"{'target':<22}{TARGET_PER_S:>12.1f}")
-    print(f"{'target, f32le-b64':<22}{TARGET_COMPACT_PER_S:>12.1f}{'':>30}{'<= half of JSON':>24}")
+    print(f"{'target':<32}{TARGET_PER_S:>12.1f}")
+    print(f"{'target, f32le-b64':<32}{TARGET_COMPACT_PER_S:>12.1f}{'':>30}{'<= half of JSON':>24}")
     by_label = dict(rows)
     for label, floor in floors.items():
         ratio = by_label[label]["server_cpu_ms"] / floor.cpu_ms
