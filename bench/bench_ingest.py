@@ -52,6 +52,7 @@ from pg_scratch import create_database, drop_database
 from pydantic import BaseModel, ConfigDict
 from sqlalchemy import text
 
+from app.allocator import keep_freed_memory
 from app.api.passages import _ingest_and_commit
 from app.api.schemas.bridges import BridgeCreate
 from app.api.schemas.common import validate_object
@@ -396,6 +397,7 @@ def floor_cpu_ms(database_url: str, n: int, label: str, encoding: str = "json") 
 
 
 def main() -> None:
+    keep_freed_memory()  # the floor runs here, in place of the server process, which sets it
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--passages", type=int, default=600)
     parser.add_argument("--concurrency", type=int, default=4)
