@@ -17,10 +17,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,17 +29,6 @@ SIDES = ("glibc defaults", "keep_freed_memory")
 ROUNDS = 2
 
 
-def median_ms(function, repeats: int) -> float:
-    for _ in range(5):
-        function()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
-
-
 def measure(tuned: bool) -> dict[str, float]:
     """This process's figures, after applying the settings if `tuned`."""
     from app.allocator import keep_freed_memory
@@ -49,7 +36,7 @@ def measure(tuned: bool) -> dict[str, float]:
     if tuned and not keep_freed_memory():
         raise SystemExit("mallopt is unavailable here (not glibc)")
     import numpy as np
-    from bench_f1 import NOISE_FRACTION, RATE_HZ, SPEED_M_S, TAIL_S, worker_step_ms
+    from bench_f1 import NOISE_FRACTION, RATE_HZ, SPEED_M_S, TAIL_S, median_ms, worker_step_ms
 
     from app.analysis.f1 import tail_start_index
     from app.db import trace_codec
