@@ -9,11 +9,13 @@ the crossing (2,069 samples to the tail's start) plus a 2 s free-vibration tail 
   without the vendor's layout;
 * ``analyse_passage`` (MAF, DAF, bin, class: the worker's analysis today) on the same record and on
   the crossing alone, the baseline the f1 step adds to;
-* ``scipy.optimize.least_squares`` on the same decimated, combined series, the refinement step that
-  the hand-written Levenberg-Marquardt replaces (why it is hand-written);
+* the refinement step alone on the same decimated, combined series and the same start: the
+  variable-projection fit `estimate_f1` uses, beside two baselines for the same 5-parameter
+  model, the hand-written 5-parameter Levenberg-Marquardt it replaced (kept here) and
+  ``scipy.optimize.least_squares`` (why neither is used), with the distance between their minima;
 * the worker's analysis step (`app.worker.processing.analyse_one`: decode the stored trace row,
   as ingestion compresses it, then DAF, bin, class and now f1) with the f1 step and with it
-  replaced by a no-op, on the same claimed passage;
+  replaced by a no-op, on the same claimed passage, in wall and in thread CPU time;
 * the target from issue 12: f1 adds under 0.3 ms per passage.
 
 Run: ``.venv/bin/python bench/bench_f1.py``
@@ -63,25 +65,82 @@ def median_ms(function, repeats: int = REPEATS) -> float:
     return statistics.median(times) * 1e3
 
 
+def model_and_jacobian(p: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``exp(-alpha t)(a cos wt + b sin wt)`` and the 5-parameter model's Jacobian transposed, (5, m).
+
+    ``p = (a, b, c, alpha, w)``; the model is the oscillation plus ``c``. For the baselines below.
+    """
+    a, b, _, alpha, w = p
+    phasor = np.exp((w * 1j - alpha) * t)
+    jac_t = np.empty((5, t.size))
+    cos, sin = jac_t[0], jac_t[1]
+    cos[:] = phasor.real
+    sin[:] = phasor.imag
+    jac_t[2] = 1.0
+    oscillation = a * cos + b * sin
+    np.multiply(t, oscillation, out=jac_t[3])
+    jac_t[3] *= -1.0
+    np.multiply(t, b * cos - a * sin, out=jac_t[4])
+    return oscillation, jac_t
+
+
+def previous_refinement(y: np.ndarray, t: np.ndarray, omega0: float) -> float:
+    """Baseline refinement: the hand-written 5-parameter Levenberg-Marquardt that `estimate_f1` used
+    before its variable-projection fit (same start, same stopping rule: a step under 0.01 standard
+    errors), kept here to time beside it. Returns the fitted w, rad/s."""
+    alpha0 = 0.02 * omega0
+    phasor = np.exp((omega0 * 1j - alpha0) * t)
+    basis_t = np.vstack((phasor.real, phasor.imag, np.ones_like(t)))
+    linear = np.linalg.solve(basis_t @ basis_t.T, basis_t @ y)
+    p = np.array([linear[0], linear[1], linear[2], alpha0, omega0])
+    oscillation, jac_t = model_and_jacobian(p, t)
+    residual = y - oscillation - p[2]
+    rss = float(residual @ residual)
+    energy = float(y @ y)
+    lam = 1e-6
+    diagonal = np.diag_indices(5)
+    for _ in range(40):
+        jtj = jac_t @ jac_t.T
+        damped = jtj.copy()
+        damped[diagonal] *= 1.0 + lam
+        step = np.linalg.solve(damped, jac_t @ residual)
+        trial = p + step
+        trial_oscillation, trial_jac_t = model_and_jacobian(trial, t)
+        trial_residual = y - trial_oscillation - trial[2]
+        trial_rss = float(trial_residual @ trial_residual)
+        if trial_rss < rss:
+            p, jac_t, residual, rss = trial, trial_jac_t, trial_residual, trial_rss
+            lam = max(lam * 0.1, 1e-9)
+            if float(step @ (jtj @ step)) <= 1e-4 * rss / (y.size - 5) + 1e-24 * energy:
+                break
+        else:
+            lam = 1e-3 if lam < 1e-3 else lam * 10.0
+            if lam > 1e8:
+                break
+    return abs(float(p[4]))
+
+
 def scipy_refinement(y: np.ndarray, t: np.ndarray, omega0: float) -> float:
     """Baseline refinement: the same 5-parameter model by scipy's least_squares, analytic Jacobian."""
 
     def residual(p):
-        oscillation, _ = f1_module._model_and_jacobian(p, t)
+        oscillation, _ = model_and_jacobian(p, t)
         return oscillation + p[2] - y
 
     def jacobian(p):
-        return f1_module._model_and_jacobian(p, t)[1].T
+        return model_and_jacobian(p, t)[1].T
 
     phasor = np.exp((omega0 * 1j - 0.02 * omega0) * t)
     basis = np.column_stack((phasor.real, phasor.imag, np.ones_like(t)))
     linear = np.linalg.lstsq(basis, y, rcond=None)[0]
     x0 = [linear[0], linear[1], linear[2], 0.02 * omega0, omega0]
-    return float(least_squares(residual, x0, jac=jacobian, method="lm").x[4])
+    return abs(float(least_squares(residual, x0, jac=jacobian, method="lm").x[4]))
 
 
-def worker_step_ms(strain: np.ndarray) -> tuple[float, float, float | None]:
-    """Median of `analyse_one` on one claimed passage with f1 and with f1 replaced by a no-op, ms."""
+def worker_step_ms(strain: np.ndarray) -> tuple[float, float, float, float, float | None]:
+    """Median of `analyse_one` on one claimed passage with f1 and with f1 replaced by a no-op, ms:
+    wall time, then the thread's CPU time (which a busy machine's other processes, descheduling
+    this one in the middle of a 2 ms call, do not inflate)."""
     from datetime import UTC, datetime
 
     codes = [s.code for s in SENSORS]
@@ -114,19 +173,28 @@ def worker_step_ms(strain: np.ndarray) -> tuple[float, float, float | None]:
     # Interleaved, one call with f1 then one without, so that a change of the machine's load
     # during the run falls on both alike.
     times: dict[bool, list[float]] = {True: [], False: []}
+    cpu_times: dict[bool, list[float]] = {True: [], False: []}
     try:
         for i in range(REPEATS + 10):
             for f1_on in (True, False):
                 worker_processing.passage_f1 = real if f1_on else no_f1
+                begin_cpu = time.thread_time()
                 begin = time.perf_counter()
                 worker_processing.analyse_one(claimed, layout, False)
+                end = time.perf_counter()
+                end_cpu = time.thread_time()
                 if i >= 10:
-                    times[f1_on].append(time.perf_counter() - begin)
+                    times[f1_on].append(end - begin)
+                    cpu_times[f1_on].append(end_cpu - begin_cpu)
     finally:
         worker_processing.passage_f1 = real
-    t_with = statistics.median(times[True]) * 1e3
-    t_without = statistics.median(times[False]) * 1e3
-    return t_with, t_without, with_f1.f1_hz
+    return (
+        statistics.median(times[True]) * 1e3,
+        statistics.median(times[False]) * 1e3,
+        statistics.median(cpu_times[True]) * 1e3,
+        statistics.median(cpu_times[False]) * 1e3,
+        with_f1.f1_hz,
+    )
 
 
 def f1_after_decode_ms(strain: np.ndarray) -> tuple[float, float]:
@@ -172,7 +240,11 @@ def main() -> None:
     y = f1_module._combine(tail, f1_module._decimate(tail, q))
     m = y.size
     t = (np.arange(m) - 0.5 * (m - 1)) / (RATE_HZ / q)
-    omega_scipy = scipy_refinement(y, t, 2 * math.pi * result.damped_frequency_hz * 1.002)
+    omega_start = 2 * math.pi * f1_module._fft_start(y, RATE_HZ / q, f1_module.DEFAULT_BAND_HZ)
+    omega_fit = 2 * math.pi * result.damped_frequency_hz
+    omega_scipy = scipy_refinement(y, t, omega_start)
+    omega_previous = previous_refinement(y, t, omega_start)
+    se_omega = 2 * math.pi * result.standard_error_hz
 
     t_f1 = median_ms(lambda: estimate_f1(strain, RATE_HZ, start))
     t_detect = median_ms(lambda: tail_start_from_static(strain, RATE_HZ, F1_HZ), repeats=REPEATS // 4)
@@ -182,8 +254,12 @@ def main() -> None:
     t_analyse_crossing = median_ms(
         lambda: analyse_passage(crossing, RATE_HZ, F1_HZ, SPEED_M_S, 0.3, PAPER_TRUCK_AXLE_SPACINGS_M)
     )
-    t_scipy = median_ms(lambda: scipy_refinement(y, t, 2 * math.pi * result.damped_frequency_hz * 1.002), 300)
-    t_worker_with, t_worker_without, worker_f1_hz = worker_step_ms(strain)
+    t_refine = median_ms(lambda: f1_module._fit_damped_sinusoid(y, t, omega_start, 0.02 * omega_start))
+    t_previous = median_ms(lambda: previous_refinement(y, t, omega_start))
+    t_scipy = median_ms(lambda: scipy_refinement(y, t, omega_start), 300)
+    t_worker_with, t_worker_without, cpu_worker_with, cpu_worker_without, worker_f1_hz = worker_step_ms(
+        strain
+    )
     t_fresh, t_warm = f1_after_decode_ms(strain)
 
     load = os.getloadavg()
@@ -207,21 +283,28 @@ def main() -> None:
     )
     print(
         f"  worker analyse_one (decode + analysis) with f1    median {t_worker_with:8.3f} ms/passage "
-        f"(f1 {worker_f1_hz:.4f} Hz)"
+        f"(thread CPU {cpu_worker_with:.3f} ms; f1 {worker_f1_hz:.4f} Hz)"
     )
-    print(f"  baseline worker analyse_one, f1 step a no-op     median {t_worker_without:8.3f} ms/passage")
-    added_ms = t_worker_with - t_worker_without
     print(
-        f"  f1 adds {added_ms:.3f} ms per passage to the worker's analysis step "
-        f"(target < {TARGET_MS:.1f} ms: {'met' if added_ms < TARGET_MS else 'NOT met'})"
+        f"  baseline worker analyse_one, f1 step a no-op     median {t_worker_without:8.3f} ms/passage "
+        f"(thread CPU {cpu_worker_without:.3f} ms)"
+    )
+    added_ms = t_worker_with - t_worker_without
+    added_cpu_ms = cpu_worker_with - cpu_worker_without
+    print(
+        f"  f1 adds {added_ms:.3f} ms per passage to the worker's analysis step, {added_cpu_ms:.3f} ms "
+        f"of CPU (target < {TARGET_MS:.1f} ms: {'met' if added_ms < TARGET_MS else 'NOT met'}; "
+        f"in CPU time {'met' if added_cpu_ms < TARGET_MS else 'NOT met'})"
     )
     print(
         f"  where it goes: estimate_f1 on the decoded record right after its decode median {t_fresh:8.3f} ms, "
         f"on one decoded record again and again {t_warm:8.3f} ms"
     )
     print(
-        f"  refinement by scipy least_squares alone median {t_scipy:8.3f} ms "
-        f"(same minimum: |d omega| {abs(omega_scipy - 2 * math.pi * result.damped_frequency_hz):.1e} rad/s)"
+        f"  refinement alone, same series and start: variable projection (estimate_f1's) median "
+        f"{t_refine:8.3f} ms; baselines: the previous 5-parameter Levenberg-Marquardt {t_previous:8.3f} ms, "
+        f"scipy least_squares {t_scipy:8.3f} ms (same minimum: |d omega| {abs(omega_previous - omega_fit) / se_omega:.1e} "
+        f"and {abs(omega_scipy - omega_fit) / se_omega:.1e} standard errors)"
     )
 
 

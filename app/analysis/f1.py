@@ -27,28 +27,37 @@ Estimator
    damped exponential ``exp(s t)`` comes out as ``H(s) exp(s t)``: frequency and damping are kept
    exactly, only amplitude and phase change. Block means of white noise are white (variance
    ``sigma^2 / q``), so little Fisher information on ``f1`` is lost (the gain ``|H|`` at 4.24 Hz
-   is 0.988 at 50 Hz), and the fit runs on ~100 samples instead of ~2,000 per sensor.
+   is 0.988 at 50 Hz), and the fit runs on ~100 samples instead of ~2,000 per sensor. (Block
+   sums are computed, ``q`` times the means: every later step is scale-free.)
 2. Combine sensors: each sensor's white-noise level is estimated from second differences of the
    first 256 raw samples of its tail (``var(diff2) = 6 sigma^2`` for white noise; a 4 Hz signal
    contributes ``(2 pi f / p)^4`` of its power, nothing); the mean-removed, noise-normalised tails
    are projected on their first principal component (leading eigenvector of the 15 x 15 Gram
-   matrix, by powers of it). For a
+   matrix, by four powers of it applied to one of its columns). For a
    single mode seen by all gauges in white noise this is the matched filter (weights
    ``a_i / sigma_i`` after normalisation), the combination with the highest SNR; sensor signs do not
    matter and a dead, noise-only gauge gets a weight near zero.
 3. Start: peak of the zero-padded (8x) FFT magnitude inside ``band_hz``, refined by a parabola
-   through the log magnitudes of the peak bin and its neighbours (Gaussian interpolation).
+   through the log magnitudes of the peak bin and its neighbours (Gaussian interpolation); decay
+   rate ``alpha`` at 2 % of critical.
 4. Refine: nonlinear least squares of ``y = exp(-alpha t) (a cos w t + b sin w t) + c`` (5
    parameters; ``c`` absorbs the mean removed in step 2 and any gauge offset), time centred on the
-   tail's middle for conditioning, Levenberg-Marquardt with the analytic Jacobian written out in
-   numpy (``scipy.optimize.least_squares`` alone takes about 0.3 ms on the 100-sample series,
-   the whole budget, ``bench/bench_f1.py``; the tests check that both find the same minimum).
+   tail's middle for conditioning, by variable projection (Golub and Pereyra 1973, with Kaufman's
+   1975 Jacobian): for given ``(alpha, w)`` the three linear parameters are a linear least
+   squares, so the search runs over ``(alpha, w)`` alone, Levenberg-Marquardt on the rss left by
+   the linear fit. One QR factor of the ``m x 6`` matrix ``cos, sin, 1, y, t cos, t sin`` per
+   trial holds the linear fit, its rss, the Gauss-Newton step and the covariance
+   (`_Projection`); from the FFT start it converges in 2-3 steps (3-4 QR factors), where the
+   5-parameter Levenberg-Marquardt this module used before took 3-4 steps of a 5 x 5 solve
+   each, 3x the time (``bench/bench_f1.py`` prints both, and ``scipy.optimize.least_squares``,
+   10x; the tests check that scipy finds the same minimum).
    With Gaussian white noise this is the maximum-likelihood estimate, asymptotically efficient
    (the tests check its spread against the Cramér-Rao bound from the Fisher information).
 5. ``f1`` is the undamped natural frequency ``sqrt(w^2 + alpha^2) / (2 pi)``, the quantity a modal
    analysis gives (at 3 % damping it is 0.045 % above the damped frequency ``w / (2 pi)``, which is
    reported too); damping ratio ``alpha / sqrt(w^2 + alpha^2)``. Standard errors from the fit's
-   covariance ``s^2 (J^T J)^-1``, ``s^2 = RSS / (m - 5)``, propagated to ``f1``. They assume white
+   covariance ``s^2 (J^T J)^-1`` (its ``(alpha, w)`` block, which variable projection gives
+   directly), ``s^2 = RSS / (m - 5)``, propagated to ``f1``. They assume white
    residuals; on real records (other modes, traffic on the approach) they may be optimistic, which
    is why `aggregate_f1` widens its standard error by the observed scatter.
 
@@ -80,9 +89,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import lapack
 
 from app.analysis.static_estimate import filter_span_samples, moving_average_static
 
@@ -317,165 +329,268 @@ def tail_start_from_static(
 
 
 def _decimate(tail: NDArray[np.floating], q: int) -> NDArray[np.float64]:
-    """Block means of `q` samples along the last axis, float64; `tail` holds whole blocks.
+    """Block sums of `q` samples along the last axis, float64; `tail` holds whole blocks.
 
-    Summed in the input's precision (``einsum`` is 2-3x faster than ``mean`` over a short last
-    axis; 20 float32 terms lose nothing that matters at 1e-7 relative), then cast.
+    Sums, not means: every later step is scale-free per sensor, so the factor ``q`` is never
+    divided out. Summed in the input's precision (``einsum`` is 2-3x faster than ``sum`` over a
+    short last axis; 20 float32 terms lose nothing that matters at 1e-7 relative), then cast.
     """
-    m = tail.shape[1] // q
-    sums = np.einsum("ijk->ij", tail.reshape(tail.shape[0], m, q))
-    return sums.astype(np.float64) / q
+    sums = np.einsum("ijk->ij", tail.reshape(tail.shape[0], tail.shape[1] // q, q))
+    return sums if sums.dtype == np.float64 else sums.astype(np.float64)
 
 
-def _combine(tail: NDArray[np.floating], decimated: NDArray[np.float64]) -> NDArray[np.float64]:
-    """First principal component of the noise-normalised, mean-removed decimated tails, (m,)."""
-    if decimated.shape[0] == 1:
-        return decimated[0] - decimated[0].sum() / decimated.shape[1]
+@lru_cache(maxsize=16)
+def _row_starts(n_rows: int, row_length: int) -> NDArray[np.intp]:
+    """``np.add.reduceat`` indices summing each row's first ``row_length - 2`` second differences
+    of `_combine`'s flattened head (even entries; the odd ones mark the two that straddle rows)."""
+    starts = np.arange(n_rows) * row_length
+    indices = np.column_stack((starts, starts + row_length - 2)).ravel()[:-1]
+    indices.flags.writeable = False
+    return indices
+
+
+_SECOND_DIFFERENCE = np.array([1.0, -2.0, 1.0])
+_SECOND_DIFFERENCE.flags.writeable = False
+
+
+def _combine(tail: NDArray[np.floating], decimated: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """First principal component of the noise-normalised, mean-removed decimated tails, (m,).
+
+    Up to a positive factor (the estimator is scale-free); None for a constant tail.
+
+    Raises
+    ------
+    ValueError
+        When the tail holds a NaN or an infinity: it reaches the Gram matrix (or, for one sensor,
+        the series' energy), so one scalar check covers the whole tail.
+    """
+    n, m = decimated.shape
+    if n == 1:
+        y = decimated[0] - decimated[0].sum() / m
+        energy = float(y @ y)
+        if not math.isfinite(energy):
+            raise ValueError("strain_microstrain holds NaN or infinite samples in the tail")
+        return y if energy > 0 else None
     # Noise level from the first _NOISE_SAMPLES of the tail: about 5 % relative error on sigma,
     # plenty for weights (the SNR loss is second order in the weights' error), at an eighth of the
-    # cost of the whole tail.
-    head = tail[:, :_NOISE_SAMPLES]
-    d2 = head[:, 2:] - 2.0 * head[:, 1:-1] + head[:, :-2]
-    sigma = np.sqrt(np.einsum("ij,ij->i", d2, d2).astype(np.float64) / (6.0 * d2.shape[1]))
-    largest = float(sigma.max())
-    # A noise-free channel must not get an infinite weight (a constant one has no signal anyway).
-    sigma = np.maximum(sigma, 1e-3 * largest) if largest > 0 else np.ones_like(sigma)
-    z = decimated - (decimated.sum(axis=1) / decimated.shape[1])[:, np.newaxis]
-    z /= sigma[:, np.newaxis]
-    # Leading eigenvector of the Gram matrix by powers of it: G^4 applied twice to G's largest
-    # column is 9 power iterations in 4 small products, cheaper than eigh; the error left is
-    # (l2 / l1)^9 (under 1e-12 for a usable tail; for a tail at the SNR threshold it costs a
-    # negligible, second-order, share of the SNR).
+    # cost of the whole tail. Sums of squared second differences (6 sigma^2 per term), on the
+    # heads laid end to end: numpy buffers a 2-D ufunc on row slices (64 kB copied per call).
+    length = min(_NOISE_SAMPLES, tail.shape[1])
+    head = np.ascontiguousarray(tail[:, :length], dtype=np.float64).ravel()
+    d2 = np.correlate(head, _SECOND_DIFFERENCE)
+    d2 *= d2
+    power = np.add.reduceat(d2, _row_starts(n, length))[::2].tolist()
+    # A noise-free channel must not get an infinite weight (a constant one has no signal anyway):
+    # sigma floored at 1e-3 of the largest. Fifteen numbers: Python is cheaper than numpy.
+    floor = 1e-6 * max(power)
+    weight = np.array([1.0 / math.sqrt(p) if p > floor else 1.0 / math.sqrt(floor or 1.0) for p in power])
+    z = decimated - (decimated.sum(axis=1) / m)[:, np.newaxis]
+    z *= weight[:, np.newaxis]
+    # Leading eigenvector of the Gram matrix G by powers of it: G^4 applied to the unit vector of
+    # the sensor with the largest normalised energy, three matrix-vector products on G's column
+    # (cheaper than eigh, and than squaring G). The error left is (l2 / l1)^4 in the weights;
+    # on the synthetic passages with 2 % noise l2 / l1 is 0.035 (median) to 0.27, and the
+    # combined energy lost to it is 1e-11 to 1e-5 of the largest eigenvalue (G^9: 2e-11). G is
+    # scaled to unit trace first, so that its powers can neither overflow nor underflow.
     gram = z @ z.T
-    gram2 = gram @ gram
-    gram4 = gram2 @ gram2
-    gram4 /= float(np.abs(gram4).max()) or 1.0
-    vector = gram4 @ (gram4 @ gram[:, int(np.argmax(np.diagonal(gram)))])
-    norm = math.sqrt(float(vector @ vector))
-    return (vector / norm) @ z if norm > 0 else z.sum(axis=0)
+    trace = float(gram.trace())
+    if not math.isfinite(trace):
+        raise ValueError("strain_microstrain holds NaN or infinite samples in the tail")
+    if not trace > 0:
+        return None
+    gram *= 1.0 / trace
+    column = gram[:, int(gram.diagonal().argmax())]
+    return (gram @ (gram @ (gram @ column))) @ z
+
+
+@lru_cache(maxsize=16)
+def _centred_times_s(m: int, rate_hz: float) -> NDArray[np.float64]:
+    """Times of the `m` decimated samples, s, read-only: block k's sum sits at the middle of its
+    block, and time is centred on the tail's middle (conditioning of the fit)."""
+    t = np.arange(m, dtype=np.float64)
+    t -= 0.5 * (m - 1)
+    t /= rate_hz
+    t.flags.writeable = False
+    return t
 
 
 def _fft_start(y: NDArray[np.float64], rate_hz: float, band_hz: tuple[float, float]) -> float | None:
     """Frequency of the largest zero-padded FFT magnitude inside the band, interpolated, Hz.
 
-    `y` has its mean removed already (`_combine`). Squared magnitudes: the log parabola is the same
-    up to a factor 2 in the logs, which cancels in the shift.
+    `y` has its mean removed already (`_combine`). Magnitudes, not powers: the log parabola's
+    shift is the same (a factor 2 in the logs cancels).
     """
     m = y.size
     nfft = 1 << max(math.ceil(math.log2(_ZERO_PAD * m)), 4)
-    spectrum = np.fft.rfft(y, nfft)
-    power = spectrum.real**2 + spectrum.imag**2
     df = rate_hz / nfft
     lo = max(1, math.ceil(band_hz[0] / df))
-    hi = min(power.size - 2, math.floor(band_hz[1] / df))
+    hi = min(nfft // 2 - 1, math.floor(band_hz[1] / df))
     if hi < lo:
         return None
-    k = lo + int(np.argmax(power[lo : hi + 1]))
-    left, centre, right = (math.log(float(v) + 1e-300) for v in power[k - 1 : k + 2])
+    # Bins lo - 1 .. hi + 1: the band and one neighbour on each side for the parabola.
+    magnitude = np.abs(np.fft.rfft(y, nfft)[lo - 1 : hi + 2])
+    k = 1 + int(magnitude[1:-1].argmax())
+    left, centre, right = (math.log(v + 1e-300) for v in magnitude[k - 1 : k + 2].tolist())
     curvature = left - 2.0 * centre + right
     shift = 0.5 * (left - right) / curvature if curvature < 0 else 0.0
-    return (k + min(0.5, max(-0.5, shift))) * df
+    return (lo - 1 + k + min(0.5, max(-0.5, shift))) * df
 
 
-def _model_and_jacobian(
-    p: NDArray[np.float64], t: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The oscillation ``exp(-alpha t)(a cos wt + b sin wt)`` and the model's Jacobian transposed.
+class _Fit(NamedTuple):
+    """`_fit_damped_sinusoid`'s result (see there)."""
 
-    Parameters
-    ----------
-    p : ndarray, shape (5,)
-        ``(a, b, c, alpha, w)``: amplitudes, offset, decay rate (1/s), damped angular frequency
-        (rad/s). The model is the oscillation plus ``c``.
-    t : ndarray, shape (m,)
-        Times, s.
+    alpha_per_s: float
+    omega_rad_s: float
+    rss: float
+    oscillation_energy: float
+    covariance: tuple[float, float, float]
+    status: str
 
-    Returns
-    -------
-    oscillation : ndarray, shape (m,)
-    jac_t : ndarray, shape (5, m)
-        Row k is the derivative of the model with respect to ``p[k]``.
+
+class _Projection:
+    """The damped-sinusoid problem at one ``(alpha, w)``, from the R factor of one QR.
+
+    Columns, in order: ``cos, sin, 1, y, t cos, t sin`` (``cos`` standing for
+    ``exp(-alpha t) cos(w t)``, time centred). With ``R`` the triangular factor:
+
+    * the linear parameters are the least squares of ``y`` on the first three columns,
+      ``R[:3, :3] (a, b, c) = R[:3, 3]``, and the residual sum of squares is ``R33^2``;
+    * the fitted oscillation ``a cos + b sin`` has coordinates ``u = (a R00 + b R01, b R11)``
+      on the first two orthonormal columns, the constant ``(R02, R12, R22)`` on the first three:
+      so with its mean removed its energy is ``|u|^2 - (u . e)^2``, ``e`` the constant's
+      direction;
+    * the ``t`` columns with the first three projected out have the Gram matrix
+      ``S = R[3:, 4:]^T R[3:, 4:]`` and meet the residual in ``g = R33 R[3, 4:]``.
+
+    Moving ``s = -alpha + i w`` by ``ds`` changes the model, to first order, by
+    ``Re(A ds t exp(s t))``, ``A = a - i b``: the ``t`` columns with coefficients
+    ``z = (Re(A ds), -Im(A ds))``. So the Gauss-Newton step (Kaufman's, the linear parameters
+    re-solved at every point) is ``z = S^-1 g``, ``ds = (z0 - i z1) / A``, and ``g^T S^-1 g``
+    is the decrease of the rss it predicts. ``S / sigma^2`` is the Fisher information of ``z``
+    with the linear parameters eliminated, whence the covariance of ``(alpha, w)``: the same
+    as the corresponding block of the 5-parameter ``sigma^2 (J^T J)^-1``.
     """
-    a, b, _, alpha, w = p
-    phasor = np.exp((w * 1j - alpha) * t)
-    jac_t = np.empty((_N_PARAMETERS, t.size))
-    cos = jac_t[0]
-    sin = jac_t[1]
-    cos[:] = phasor.real
-    sin[:] = phasor.imag
-    jac_t[2] = 1.0
-    oscillation = a * cos + b * sin
-    np.multiply(t, oscillation, out=jac_t[3])
-    jac_t[3] *= -1.0
-    np.multiply(t, b * cos - a * sin, out=jac_t[4])
-    return oscillation, jac_t
+
+    __slots__ = ("a", "b", "det", "energy", "g0", "g1", "oscillation_energy", "rss", "s00", "s01", "s11")
+
+    def __init__(self, r: list[list[float]]) -> None:
+        r0, r1, r2, r3, r4, r5 = r
+        r33 = r3[3]
+        self.rss = r33 * r33
+        self.energy = r0[3] * r0[3] + r1[3] * r1[3] + r2[3] * r2[3] + self.rss
+        c = r2[3] / r2[2]
+        b = (r1[3] - r1[2] * c) / r1[1]
+        a = (r0[3] - r0[1] * b - r0[2] * c) / r0[0]
+        self.a, self.b = a, b
+        u0, u1 = a * r0[0] + b * r0[1], b * r1[1]
+        along_constant = (u0 * r0[2] + u1 * r1[2]) ** 2 / (r0[2] * r0[2] + r1[2] * r1[2] + r2[2] * r2[2])
+        self.oscillation_energy = u0 * u0 + u1 * u1 - along_constant
+        r34, r35, r44, r45, r55 = r3[4], r3[5], r4[4], r4[5], r5[5]
+        self.s00 = r34 * r34 + r44 * r44
+        self.s01 = r34 * r35 + r44 * r45
+        self.s11 = r35 * r35 + r45 * r45 + r55 * r55
+        self.det = self.s00 * self.s11 - self.s01 * self.s01
+        self.g0, self.g1 = r33 * r34, r33 * r35
+
+    def decrease(self) -> float:
+        """``g^T S^-1 g``: the rss decrease a Gauss-Newton step predicts."""
+        g0, g1 = self.g0, self.g1
+        return (self.s11 * g0 * g0 - 2.0 * self.s01 * g0 * g1 + self.s00 * g1 * g1) / self.det
+
+    def step(self, lam: float) -> tuple[float, float]:
+        """``(d alpha, d w)`` of the step damped by Marquardt's ``lam`` (0: Gauss-Newton)."""
+        d00, d11 = self.s00 * (1.0 + lam), self.s11 * (1.0 + lam)
+        det = d00 * d11 - self.s01 * self.s01
+        z0 = (d11 * self.g0 - self.s01 * self.g1) / det
+        z1 = (d00 * self.g1 - self.s01 * self.g0) / det
+        a, b = self.a, self.b
+        amplitude2 = a * a + b * b
+        return -(a * z0 + b * z1) / amplitude2, (b * z0 - a * z1) / amplitude2
+
+    def covariance(self) -> tuple[float, float, float]:
+        """``(var alpha, cov, var w)`` divided by ``sigma^2``: ``K^-1 S^-1 K^-T``."""
+        a, b = self.a, self.b
+        amplitude2 = a * a + b * b
+        # K^-1 = [[-a, -b], [b, -a]] / |A|^2 maps z to (d alpha, d w).
+        u0, u1, v0, v1 = -a / amplitude2, -b / amplitude2, b / amplitude2, -a / amplitude2
+        p00, p01, p11 = self.s11 / self.det, -self.s01 / self.det, self.s00 / self.det
+        return (
+            u0 * u0 * p00 + 2.0 * u0 * u1 * p01 + u1 * u1 * p11,
+            u0 * v0 * p00 + (u0 * v1 + u1 * v0) * p01 + u1 * v1 * p11,
+            v0 * v0 * p00 + 2.0 * v0 * v1 * p01 + v1 * v1 * p11,
+        )
+
+    def usable(self) -> bool:
+        """A finite problem with a non-zero amplitude and a non-singular ``S``."""
+        return math.isfinite(self.det) and self.det > 0 and self.a * self.a + self.b * self.b > 0
 
 
 def _fit_damped_sinusoid(
     y: NDArray[np.float64], t: NDArray[np.float64], omega0: float, alpha0: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float, bool]:
-    """Levenberg-Marquardt fit of the 5-parameter model to `y` at times `t`.
+) -> _Fit:
+    """Variable-projection fit of ``y = exp(-alpha t) (a cos w t + b sin w t) + c`` at times `t`.
 
-    Written for a ~100-sample series: per iteration one model-and-Jacobian evaluation and one
-    5 x 5 solve, so Python overhead, not arithmetic, sets the cost; the damping starts tiny (a
-    Gauss-Newton step from the FFT start converges in 3-4 iterations) and grows only on a rise.
+    Levenberg-Marquardt over the two nonlinear parameters ``(alpha, w)``; at every trial the three
+    linear ones are the least squares solution for it (Golub-Pereyra variable projection with
+    Kaufman's Jacobian, `_Projection`), so each trial is one complex exponential and one QR of
+    the m x 6 matrix of columns, and the rest is arithmetic on 2 x 2 matrices in Python. Stops
+    when the Gauss-Newton step would lower the rss by under 1e-4 s^2 (a step under 0.01
+    standard errors; what is left after it is smaller again, by the convergence rate), at the
+    point that was evaluated: its rss, oscillation and covariance are the ones reported.
 
     Returns
     -------
-    p : ndarray, shape (5,)
-        ``(a, b, c, alpha, w)`` at the solution.
-    jtj : ndarray, shape (5, 5)
-        ``J^T J`` at the solution.
-    oscillation : ndarray, shape (m,)
-        The fitted oscillation (model without the offset).
-    rss : float
-        Residual sum of squares.
-    converged : bool
+    _Fit
+        ``status`` is "converged", "not converged", or "singular" (no amplitude, or a singular
+        Fisher information, at the point reached).
     """
-    # Linear parameters (a, b, c) at the start by least squares for the given (alpha, w).
-    phasor = np.exp((omega0 * 1j - alpha0) * t)
-    basis_t = np.vstack((phasor.real, phasor.imag, np.ones_like(t)))
-    linear = np.linalg.solve(basis_t @ basis_t.T, basis_t @ y)
-    p = np.array([linear[0], linear[1], linear[2], alpha0, omega0])
-    oscillation, jac_t = _model_and_jacobian(p, t)
-    residual = y - oscillation - p[2]
-    rss = float(residual @ residual)
-    energy = float(y @ y)
-    lam = 1e-6
-    diagonal = np.diag_indices(_N_PARAMETERS)
-    for _ in range(_MAX_ITERATIONS):
-        jtj = jac_t @ jac_t.T
-        damped = jtj.copy()
-        damped[diagonal] *= 1.0 + lam
+    m = y.size
+    # Complex columns (exp(s t), 1 + i y, t exp(s t)) viewed as the real m x 6 matrix of columns
+    # 1, ..., 6 = cos, sin, 1, y, t cos, t sin (C order: LAPACK gets a Fortran copy).
+    work = np.empty((m, 3), dtype=np.complex128)
+    work[:, 1].real = 1.0
+    work[:, 1].imag = y
+    columns = work.view(np.float64)
+    phasor, t_phasor = work[:, 0], work[:, 2]
+    # exp(-alpha t) overflows past 709: a trial that far out is rejected unevaluated.
+    t_max = max(abs(float(t[0])), abs(float(t[-1])))
+
+    def project(alpha: float, omega: float) -> _Projection | None:
+        if abs(alpha) * t_max > 700.0:
+            return None
+        np.exp(complex(-alpha, omega) * t, out=phasor)
+        np.multiply(phasor, t, out=t_phasor)
+        factor = lapack.dgeqrf(columns)[0]
         try:
-            step = np.linalg.solve(damped, jac_t @ residual)
-        except np.linalg.LinAlgError:
-            return p, jtj, oscillation, rss, False
-        trial = p + step
-        trial_oscillation, trial_jac_t = _model_and_jacobian(trial, t)
-        trial_residual = y - trial_oscillation - trial[2]
-        trial_rss = float(trial_residual @ trial_residual)
-        if trial_rss < rss:
-            p, jac_t, oscillation, residual, rss = (
-                trial,
-                trial_jac_t,
-                trial_oscillation,
-                trial_residual,
-                trial_rss,
-            )
+            return _Projection(factor[:6].tolist())
+        except ZeroDivisionError:  # cos or sin dependent on the columns before it (w = 0)
+            return None
+
+    def result(alpha: float, omega: float, at: _Projection, status: str) -> _Fit:
+        covariance = at.covariance() if status != "singular" else (math.nan,) * 3
+        return _Fit(alpha, omega, at.rss, at.oscillation_energy, covariance, status)
+
+    alpha, omega = alpha0, omega0
+    current = project(alpha, omega)
+    if current is None or not current.usable():
+        return _Fit(alpha, omega, math.nan, math.nan, (math.nan,) * 3, "singular")
+    dof = m - _N_PARAMETERS
+    lam = 1e-6
+    for _ in range(_MAX_ITERATIONS):
+        # The floor at rounding level of the data's energy lets a noise-free record stop.
+        if current.decrease() <= 1e-4 * current.rss / dof + 1e-24 * current.energy:
+            return result(alpha, omega, current, "converged")
+        d_alpha, d_omega = current.step(lam)
+        trial = project(alpha + d_alpha, omega + d_omega)
+        if trial is not None and trial.rss < current.rss and trial.usable():
+            alpha, omega, current = alpha + d_alpha, omega + d_omega, trial
             lam = max(lam * 0.1, 1e-9)
-            # Converged when the step is below 0.01 standard errors in every parameter (what is
-            # left after it is smaller again, by the convergence rate):
-            # |step_k| <= sqrt(step' JtJ step / s^2) * se_k, so bound the quadratic form.
-            # The floor at rounding level of the data's energy lets a noise-free record stop.
-            if float(step @ (jtj @ step)) <= 1e-4 * rss / (y.size - _N_PARAMETERS) + 1e-24 * energy:
-                return p, jac_t @ jac_t.T, oscillation, rss, True
         else:
             lam = 1e-3 if lam < 1e-3 else lam * 10.0
             if lam > 1e8:
                 # No downhill step at any damping: a (local) minimum to working precision.
-                return p, jac_t @ jac_t.T, oscillation, rss, True
-    return p, jac_t @ jac_t.T, oscillation, rss, False
+                return result(alpha, omega, current, "converged")
+    return result(alpha, omega, current, "not converged")
 
 
 def _rejected(
@@ -574,11 +689,8 @@ def estimate_f1(
         )
     tail = tail[:, :n_used]
     decimated = _decimate(tail, q)
-    # A NaN or infinity anywhere in the tail reaches its block's sum: checking the sums is enough.
-    if not np.isfinite(decimated).all():
-        raise ValueError("strain_microstrain holds NaN or infinite samples in the tail")
     y = _combine(tail, decimated)
-    if not np.any(y):
+    if y is None:
         return _rejected(f"{REASON_TOO_NOISY}: the tail is constant, no oscillation", n_used)
     duration_s = n_used / sampling_rate_hz
 
@@ -592,20 +704,20 @@ def estimate_f1(
     if start_hz is None:
         return _rejected(f"{REASON_TAIL_TOO_SHORT}: no frequency resolution in the band", n_used)
 
-    # Block k's mean sits at the middle of its block; time centred on the tail's middle.
-    t = (np.arange(m) - 0.5 * (m - 1)) / rate_hz
+    t = _centred_times_s(m, rate_hz)
     omega0 = 2.0 * math.pi * start_hz
-    p, jtj, oscillation, rss, converged = _fit_damped_sinusoid(y, t, omega0, 0.02 * omega0)
-    alpha, omega = float(p[3]), float(p[4])
+    fit = _fit_damped_sinusoid(y, t, omega0, 0.02 * omega0)
+    if fit.status == "singular":
+        return _rejected(f"{REASON_FIT_FAILED}: singular Fisher information at the start", n_used)
+    alpha = fit.alpha_per_s
     # (a, b, w) and (a, -b, -w) are the same model: take the positive frequency.
-    omega = abs(omega)
-    s2 = rss / (m - _N_PARAMETERS)
+    omega = abs(fit.omega_rad_s)
+    s2 = fit.rss / (m - _N_PARAMETERS)
     if not math.isfinite(s2):
         return _rejected(f"{REASON_FIT_FAILED}: the fit diverged", n_used)
-    # Mean removed: a fit wandering to a fraction of a cycle can trade a huge slow oscillation
-    # against the offset, an "energy" that explains nothing.
-    centred = oscillation - oscillation.sum() / m
-    oscillation_energy = float(centred @ centred)
+    # Mean removed (`_Projection`): a fit wandering to a fraction of a cycle can trade a huge
+    # slow oscillation against the offset, an "energy" that explains nothing.
+    oscillation_energy = fit.oscillation_energy
     snr_db = 10.0 * math.log10(max(oscillation_energy, 1e-300) / s2) if s2 > 0 else math.inf
     damped_hz = omega / (2.0 * math.pi)
     n_cycles = damped_hz * duration_s
@@ -613,7 +725,7 @@ def estimate_f1(
         return _rejected(
             f"{REASON_TOO_NOISY}: SNR {snr_db:.1f} dB below {min_snr_db:g} dB", n_used, snr_db, n_cycles
         )
-    if not converged:
+    if fit.status != "converged":
         return _rejected(
             f"{REASON_FIT_FAILED}: the damped-sinusoid fit did not converge", n_used, snr_db, n_cycles
         )
@@ -641,14 +753,15 @@ def estimate_f1(
             snr_db,
             n_cycles,
         )
-    try:
-        covariance = s2 * np.linalg.inv(jtj)
-    except np.linalg.LinAlgError:
-        return _rejected(f"{REASON_FIT_FAILED}: singular Fisher information", n_used, snr_db, n_cycles)
     # f1 = hypot(w, alpha) / 2 pi: gradient (alpha, w) / (2 pi omega_n) over (alpha, w).
     # With the fitted sign of w (the covariance is of the fitted parameters).
-    gradient = np.array([alpha, float(p[4])]) / (2.0 * math.pi * omega_n)
-    variance = float(gradient @ covariance[3:, 3:] @ gradient)
+    g_alpha, g_omega = alpha / (2.0 * math.pi * omega_n), fit.omega_rad_s / (2.0 * math.pi * omega_n)
+    var_alpha, cov_alpha_omega, var_omega = fit.covariance
+    variance = s2 * (
+        g_alpha * g_alpha * var_alpha
+        + 2.0 * g_alpha * g_omega * cov_alpha_omega
+        + g_omega * g_omega * var_omega
+    )
     return F1Estimate(
         f1_hz=omega_n / (2.0 * math.pi),
         standard_error_hz=math.sqrt(max(variance, 0.0)),
