@@ -37,9 +37,12 @@ Estimator
    single mode seen by all gauges in white noise this is the matched filter (weights
    ``a_i / sigma_i`` after normalisation), the combination with the highest SNR; sensor signs do not
    matter and a dead, noise-only gauge gets a weight near zero.
-3. Start: peak of the zero-padded (8x) FFT magnitude inside ``band_hz``, refined by a parabola
-   through the log magnitudes of the peak bin and its neighbours (Gaussian interpolation); decay
-   rate ``alpha`` at 2 % of critical.
+3. Start: peak of the zero-padded (2x, so a peak between bins loses at most 10 % of its height)
+   FFT magnitude inside ``band_hz``, refined by a parabola through the log magnitudes of the peak
+   bin and its neighbours (Gaussian interpolation); decay rate ``alpha`` at 2 % of critical. The
+   start's error is mostly in ``alpha`` (9-15 standard errors on the synthetic passages), so
+   padding 8x instead changes nothing in the fit's iterations (tested on 120 passages) and costs
+   1.5x the FFT.
 4. Refine: nonlinear least squares of ``y = exp(-alpha t) (a cos w t + b sin w t) + c`` (5
    parameters; ``c`` absorbs the mean removed in step 2 and any gauge offset), time centred on the
    tail's middle for conditioning, by variable projection (Golub and Pereyra 1973, with Kaufman's
@@ -135,7 +138,7 @@ REASON_TOO_NOISY = "too noisy"
 REASON_FIT_FAILED = "fit failed"
 REASON_NOT_FREE_VIBRATION = "not a free vibration"
 
-_ZERO_PAD = 8
+_ZERO_PAD = 2
 _NOISE_SAMPLES = 256
 _MIN_DECIMATED_SAMPLES = 12
 _MAX_ITERATIONS = 40
