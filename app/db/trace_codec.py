@@ -278,10 +278,19 @@ def decode_traces(
     if width not in _WIDTHS or len(raw) != _HEADER.size + width * n:
         raise TraceDecodeError(f"stored traces have {len(raw)} bytes, not {n} samples of width {width}")
     planes = np.frombuffer(raw, dtype=np.uint8, offset=_HEADER.size).reshape(width, n)
-    zigzag = np.ascontiguousarray(planes.T).view(f"<u{width}").reshape(n).astype(np.uint64)
-    delta = (zigzag >> np.uint64(1)).view(np.int64) ^ -(zigzag & np.uint64(1)).view(np.int64)
-    q = np.cumsum(delta.reshape(n_sensors, n_samples), axis=1)
-    return q * float(step_microstrain)
+    # Zigzag undone in the stored width and summed straight into float64, the result scaled in
+    # place: 1 MB of temporaries for 15 x 4,000 samples of width 2 where widening to 64-bit
+    # integers first took 3.5 MB, which evicted the worker's caches (the f1 step after the
+    # decode ran at half speed). Exact: |q| < 2**52 (`encode_traces`), so every partial sum is an
+    # integer float64 holds exactly, and q * step is the same product as from an int64 q.
+    zigzag = np.ascontiguousarray(planes.T).view(f"<u{width}").reshape(n)
+    sign = zigzag & 1
+    np.negative(sign, out=sign)  # 0 or all ones, in the unsigned width
+    delta = zigzag >> 1
+    delta ^= sign
+    q = np.cumsum(delta.view(f"<i{width}").reshape(n_sensors, n_samples), axis=1, dtype=np.float64)
+    q *= float(step_microstrain)
+    return q
 
 
 def daf_change_bound(daf: ArrayLike, peak_static_microstrain: ArrayLike, step_microstrain: float) -> NDArray:

@@ -78,6 +78,24 @@ def test_the_frozen_bytes_are_what_the_encoder_makes() -> None:
     assert raw == zstandard.ZstdDecompressor().decompress(frozen)
 
 
+@pytest.mark.parametrize("width", [1, 2, 4, 8])
+def test_each_width_decodes_the_ends_of_its_range_exactly(width: int) -> None:
+    # The decoder undoes the zigzag in the stored width and sums straight into float64; checked
+    # against Python integers on hand-made planes whose deltas reach the ends of the width's
+    # range (for width 8, of the 2**52 the encoder allows), so a wrong sign, width or overflow
+    # fails here.
+    top = min(8 * width - 1, 51)
+    lo, hi = -(1 << top), (1 << top) - 1
+    deltas = [[lo, hi, lo, 0, hi, -1, 1], [hi, lo, hi, lo, 0, 0, lo + 1]]
+    zigzag = [2 * d if d >= 0 else -2 * d - 1 for row in deltas for d in row]
+    planes = b"".join(bytes((z >> (8 * k)) & 0xFF for z in zigzag) for k in range(width))
+    data = zstandard.ZstdCompressor().compress(struct.pack("<BII", width, 2, 7) + planes)
+    decoded = decode_traces(data, Q_DELTA_ZSTD_V1, 0.5, 2, 7)
+    expected = [[0.5 * sum(row[: k + 1]) for k in range(7)] for row in deltas]
+    assert decoded.dtype == np.float64
+    np.testing.assert_array_equal(decoded, expected)
+
+
 @settings(max_examples=200, deadline=None)
 @given(
     hnp.arrays(
