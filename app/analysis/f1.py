@@ -48,12 +48,13 @@ Estimator
    tail's middle for conditioning, by variable projection (Golub and Pereyra 1973, with Kaufman's
    1975 Jacobian): for given ``(alpha, w)`` the three linear parameters are a linear least
    squares, so the search runs over ``(alpha, w)`` alone, Levenberg-Marquardt on the rss left by
-   the linear fit. One QR factor of the ``m x 6`` matrix ``cos, sin, 1, y, t cos, t sin`` per
-   trial holds the linear fit, its rss, the Gauss-Newton step and the covariance
-   (`_Projection`); from the FFT start it converges in 2-3 steps (3-4 QR factors), where the
-   5-parameter Levenberg-Marquardt this module used before took 3-4 steps of a 5 x 5 solve
-   each, 3x the time (``bench/bench_f1.py`` prints both, and ``scipy.optimize.least_squares``,
-   10x; the tests check that scipy finds the same minimum).
+   the linear fit. The 6 x 6 Gram matrix of the columns ``cos, sin, 1, y, t cos, t sin`` (one
+   complex exponential and one matrix product per trial) holds the linear fit, its rss, the
+   Gauss-Newton step and the covariance (`_Projection`); from the FFT start the fit converges in
+   2-3 steps (3-4 trials), where the 5-parameter Levenberg-Marquardt with the analytic Jacobian
+   this module used before took 3-4 steps of a 5 x 5 solve each, about 4x the time, and
+   ``scipy.optimize.least_squares`` on the same model 12x (``bench/bench_f1.py`` prints all
+   three; the tests check that scipy finds the same minimum).
    With Gaussian white noise this is the maximum-likelihood estimate, asymptotically efficient
    (the tests check its spread against the Cramér-Rao bound from the Fisher information).
 5. ``f1`` is the undamped natural frequency ``sqrt(w^2 + alpha^2) / (2 pi)``, the quantity a modal
@@ -97,7 +98,6 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg import lapack
 
 from app.analysis.static_estimate import filter_span_samples, moving_average_static
 
@@ -451,19 +451,25 @@ class _Fit(NamedTuple):
 
 
 class _Projection:
-    """The damped-sinusoid problem at one ``(alpha, w)``, from the R factor of one QR.
+    """The damped-sinusoid problem at one ``(alpha, w)``, from the Gram matrix of its columns.
 
     Columns, in order: ``cos, sin, 1, y, t cos, t sin`` (``cos`` standing for
-    ``exp(-alpha t) cos(w t)``, time centred). With ``R`` the triangular factor:
+    ``exp(-alpha t) cos(w t)``, time centred). With ``R`` the Cholesky factor of the Gram
+    matrix's linear block (the first three columns) and ``R[:3, 3:]`` its rows for the others:
 
     * the linear parameters are the least squares of ``y`` on the first three columns,
-      ``R[:3, :3] (a, b, c) = R[:3, 3]``, and the residual sum of squares is ``R33^2``;
+      ``R[:3, :3] (a, b, c) = R[:3, 3]``;
+    * the Schur complement ``H = G[3:, 3:] - R[:3, 3:]^T R[:3, 3:]`` is the Gram matrix of the
+      last three columns with the first three projected out: the rss ``H[0, 0]``, the ``t``
+      columns against the residual ``g = H[0, 1:]``, and their own Gram matrix ``S = H[1:, 1:]``;
     * the fitted oscillation ``a cos + b sin`` has coordinates ``u = (a R00 + b R01, b R11)``
-      on the first two orthonormal columns, the constant ``(R02, R12, R22)`` on the first three:
-      so with its mean removed its energy is ``|u|^2 - (u . e)^2``, ``e`` the constant's
-      direction;
-    * the ``t`` columns with the first three projected out have the Gram matrix
-      ``S = R[3:, 4:]^T R[3:, 4:]`` and meet the residual in ``g = R33 R[3, 4:]``.
+      on the first two orthonormal columns, the constant ``(R02, R12, R22)`` (norm ``sqrt(m)``)
+      on the first three: so with its mean removed its energy is
+      ``|u|^2 - (u0 R02 + u1 R12)^2 / m``.
+
+    The rss by difference (``y . y`` less the part the linear columns explain) is exact to about
+    1e-16 of ``y . y``: for a noise-free record it is rounding noise, which the stopping rule
+    allows for (and it is floored at zero).
 
     Moving ``s = -alpha + i w`` by ``ds`` changes the model, to first order, by
     ``Re(A ds t exp(s t))``, ``A = a - i b``: the ``t`` columns with coefficients
@@ -476,24 +482,37 @@ class _Projection:
 
     __slots__ = ("a", "b", "det", "energy", "g0", "g1", "oscillation_energy", "rss", "s00", "s01", "s11")
 
-    def __init__(self, r: list[list[float]]) -> None:
-        r0, r1, r2, r3, r4, r5 = r
-        r33 = r3[3]
-        self.rss = r33 * r33
-        self.energy = r0[3] * r0[3] + r1[3] * r1[3] + r2[3] * r2[3] + self.rss
-        c = r2[3] / r2[2]
-        b = (r1[3] - r1[2] * c) / r1[1]
-        a = (r0[3] - r0[1] * b - r0[2] * c) / r0[0]
-        self.a, self.b = a, b
-        u0, u1 = a * r0[0] + b * r0[1], b * r1[1]
-        along_constant = (u0 * r0[2] + u1 * r1[2]) ** 2 / (r0[2] * r0[2] + r1[2] * r1[2] + r2[2] * r2[2])
-        self.oscillation_energy = u0 * u0 + u1 * u1 - along_constant
-        r34, r35, r44, r45, r55 = r3[4], r3[5], r4[4], r4[5], r5[5]
-        self.s00 = r34 * r34 + r44 * r44
-        self.s01 = r34 * r35 + r44 * r45
-        self.s11 = r35 * r35 + r45 * r45 + r55 * r55
+    def __init__(self, gram: list[list[float]]) -> None:
+        (g00, g01, g02, g03, g04, g05), (_, g11, g12, g13, g14, g15), (*_, g22, g23, g24, g25) = gram[:3]
+        g33, g34, g35 = gram[3][3:]
+        g44, g45, g55 = gram[4][4], gram[4][5], gram[5][5]
+        # Cholesky factor of the linear columns' block, then their rows for columns 3-5.
+        r00 = math.sqrt(g00)
+        r01, r02 = g01 / r00, g02 / r00
+        r11 = math.sqrt(g11 - r01 * r01)
+        r12 = (g12 - r01 * r02) / r11
+        r22 = math.sqrt(g22 - r02 * r02 - r12 * r12)
+        r03, r04, r05 = g03 / r00, g04 / r00, g05 / r00
+        r13, r14, r15 = (g13 - r01 * r03) / r11, (g14 - r01 * r04) / r11, (g15 - r01 * r05) / r11
+        r23 = (g23 - r02 * r03 - r12 * r13) / r22
+        r24 = (g24 - r02 * r04 - r12 * r14) / r22
+        r25 = (g25 - r02 * r05 - r12 * r15) / r22
+        # What is left of columns 3-5 with the linear ones projected out (Schur complement): the
+        # rss, the t columns against the residual (g), and their Gram (S).
+        self.rss = max(g33 - r03 * r03 - r13 * r13 - r23 * r23, 0.0)
+        self.energy = g33
+        self.g0 = g34 - r03 * r04 - r13 * r14 - r23 * r24
+        self.g1 = g35 - r03 * r05 - r13 * r15 - r23 * r25
+        self.s00 = g44 - r04 * r04 - r14 * r14 - r24 * r24
+        self.s01 = g45 - r04 * r05 - r14 * r15 - r24 * r25
+        self.s11 = g55 - r05 * r05 - r15 * r15 - r25 * r25
         self.det = self.s00 * self.s11 - self.s01 * self.s01
-        self.g0, self.g1 = r33 * r34, r33 * r35
+        c = r23 / r22
+        b = (r13 - r12 * c) / r11
+        a = (r03 - r01 * b - r02 * c) / r00
+        self.a, self.b = a, b
+        u0, u1 = a * r00 + b * r01, b * r11
+        self.oscillation_energy = u0 * u0 + u1 * u1 - (u0 * r02 + u1 * r12) ** 2 / g22
 
     def decrease(self) -> float:
         """``g^T S^-1 g``: the rss decrease a Gauss-Newton step predicts."""
@@ -535,8 +554,8 @@ def _fit_damped_sinusoid(
 
     Levenberg-Marquardt over the two nonlinear parameters ``(alpha, w)``; at every trial the three
     linear ones are the least squares solution for it (Golub-Pereyra variable projection with
-    Kaufman's Jacobian, `_Projection`), so each trial is one complex exponential and one QR of
-    the m x 6 matrix of columns, and the rest is arithmetic on 2 x 2 matrices in Python. Stops
+    Kaufman's Jacobian, `_Projection`), so each trial is one complex exponential and one Gram
+    matrix of the m x 6 matrix of columns, and the rest is arithmetic in Python on its entries. Stops
     when the Gauss-Newton step would lower the rss by under 1e-4 s^2 (a step under 0.01
     standard errors; what is left after it is smaller again, by the convergence rate), at the
     point that was evaluated: its rss, oscillation and covariance are the ones reported.
@@ -549,7 +568,7 @@ def _fit_damped_sinusoid(
     """
     m = y.size
     # Complex columns (exp(s t), 1 + i y, t exp(s t)) viewed as the real m x 6 matrix of columns
-    # 1, ..., 6 = cos, sin, 1, y, t cos, t sin (C order: LAPACK gets a Fortran copy).
+    # cos, sin, 1, y, t cos, t sin (its Gram matrix is one matrix product).
     work = np.empty((m, 3), dtype=np.complex128)
     work[:, 1].real = 1.0
     work[:, 1].imag = y
@@ -563,10 +582,9 @@ def _fit_damped_sinusoid(
             return None
         np.exp(complex(-alpha, omega) * t, out=phasor)
         np.multiply(phasor, t, out=t_phasor)
-        factor = lapack.dgeqrf(columns)[0]
         try:
-            return _Projection(factor[:6].tolist())
-        except ZeroDivisionError:  # cos or sin dependent on the columns before it (w = 0)
+            return _Projection((columns.T @ columns).tolist())
+        except (ValueError, ZeroDivisionError):  # cos, sin, 1 dependent (w = 0): no sqrt
             return None
 
     def result(alpha: float, omega: float, at: _Projection, status: str) -> _Fit:
