@@ -140,6 +140,7 @@ REASON_NOT_FREE_VIBRATION = "not a free vibration"
 
 _ZERO_PAD = 2
 _NOISE_SAMPLES = 256
+_MAX_DFT_ENTRIES = 1 << 15
 _MIN_DECIMATED_SAMPLES = 12
 _MAX_ITERATIONS = 40
 _N_PARAMETERS = 5
@@ -331,14 +332,25 @@ def tail_start_from_static(
     return int(min(n, above[-1] + 1 + span))
 
 
+@lru_cache(maxsize=8)
+def _ones(q: int, dtype: type[np.floating]) -> NDArray[np.floating]:
+    """A read-only vector of `q` ones of `dtype`, for `_decimate`."""
+    ones: NDArray[np.floating] = np.ones(q, dtype=dtype)
+    ones.flags.writeable = False
+    return ones
+
+
 def _decimate(tail: NDArray[np.floating], q: int) -> NDArray[np.float64]:
     """Block sums of `q` samples along the last axis, float64; `tail` holds whole blocks.
 
     Sums, not means: every later step is scale-free per sensor, so the factor ``q`` is never
-    divided out. Summed in the input's precision (``einsum`` is 2-3x faster than ``sum`` over a
-    short last axis; 20 float32 terms lose nothing that matters at 1e-7 relative), then cast.
+    divided out. A product with a vector of ones (BLAS, the kernels the combination's products
+    use; faster than ``sum`` over a short last axis, and than ``einsum`` when the caches are
+    cold), in the input's precision (20 float32 terms lose nothing that matters at 1e-7
+    relative), then cast.
     """
-    sums = np.einsum("ijk->ij", tail.reshape(tail.shape[0], tail.shape[1] // q, q))
+    blocks = tail.reshape(tail.shape[0], tail.shape[1] // q, q)
+    sums = blocks @ _ones(q, np.float32 if tail.dtype == np.float32 else np.float64)
     return sums if sums.dtype == np.float64 else sums.astype(np.float64)
 
 
@@ -417,10 +429,34 @@ def _centred_times_s(m: int, rate_hz: float) -> NDArray[np.float64]:
     return t
 
 
+@lru_cache(maxsize=8)
+def _dft_rows(m: int, nfft: int, first_bin: int, n_bins: int) -> NDArray[np.float64]:
+    """``cos`` then ``sin`` rows of the `nfft`-point DFT of `m` samples at `n_bins` bins from
+    `first_bin`, shape (2 n_bins, m), read-only."""
+    phase = (2.0 * math.pi / nfft) * np.outer(np.arange(first_bin, first_bin + n_bins), np.arange(m))
+    rows = np.vstack((np.cos(phase), np.sin(phase)))
+    rows.flags.writeable = False
+    return rows
+
+
+def _band_power(y: NDArray[np.float64], nfft: int, first_bin: int, n_bins: int) -> NDArray[np.float64]:
+    """``|FFT(y, nfft)|^2`` at bins ``first_bin .. first_bin + n_bins - 1``.
+
+    By one product with the DFT's rows when they are few (a 2 s tail at 50 Hz: 122 x 100), cheaper
+    than the FFT right after a decode, whose code is then out of the caches; else by the FFT.
+    """
+    if 2 * n_bins * y.size > _MAX_DFT_ENTRIES:
+        spectrum = np.fft.rfft(y, nfft)[first_bin : first_bin + n_bins]
+        return spectrum.real**2 + spectrum.imag**2
+    parts = _dft_rows(y.size, nfft, first_bin, n_bins) @ y
+    parts *= parts
+    return parts[:n_bins] + parts[n_bins:]
+
+
 def _fft_start(y: NDArray[np.float64], rate_hz: float, band_hz: tuple[float, float]) -> float | None:
     """Frequency of the largest zero-padded FFT magnitude inside the band, interpolated, Hz.
 
-    `y` has its mean removed already (`_combine`). Magnitudes, not powers: the log parabola's
+    `y` has its mean removed already (`_combine`). Powers, not magnitudes: the log parabola's
     shift is the same (a factor 2 in the logs cancels).
     """
     m = y.size
@@ -431,9 +467,9 @@ def _fft_start(y: NDArray[np.float64], rate_hz: float, band_hz: tuple[float, flo
     if hi < lo:
         return None
     # Bins lo - 1 .. hi + 1: the band and one neighbour on each side for the parabola.
-    magnitude = np.abs(np.fft.rfft(y, nfft)[lo - 1 : hi + 2])
-    k = 1 + int(magnitude[1:-1].argmax())
-    left, centre, right = (math.log(v + 1e-300) for v in magnitude[k - 1 : k + 2].tolist())
+    power = _band_power(y, nfft, lo - 1, hi - lo + 3)
+    k = 1 + int(power[1:-1].argmax())
+    left, centre, right = (math.log(v + 1e-300) for v in power[k - 1 : k + 2].tolist())
     curvature = left - 2.0 * centre + right
     shift = 0.5 * (left - right) / curvature if curvature < 0 else 0.0
     return (lo - 1 + k + min(0.5, max(-0.5, shift))) * df

@@ -132,6 +132,18 @@ def test_fit_reaches_the_same_minimum_as_scipy_least_squares():
     assert result.damping_ratio == pytest.approx(alpha_ref / math.hypot(omega_ref, alpha_ref), rel=1e-3)
 
 
+def test_band_power_from_the_dft_rows_is_the_fft_power(monkeypatch):
+    # Short series take the DFT's rows (one product), long ones the FFT; both are |FFT|^2.
+    y = np.random.default_rng(6).normal(size=100)
+    by_rows = f1_module._band_power(y, 256, 2, 61)
+    monkeypatch.setattr(f1_module, "_MAX_DFT_ENTRIES", 0)
+    by_fft = f1_module._band_power(y, 256, 2, 61)
+    np.testing.assert_allclose(by_rows, by_fft, rtol=1e-9, atol=1e-12 * float(by_fft.max()))
+    # And by hand at one bin: |sum y_n exp(-2 pi i k n / N)|^2, k = 2 + 10.
+    by_hand = abs(np.sum(y * np.exp(-2j * np.pi * 12 * np.arange(100) / 256))) ** 2
+    assert by_rows[10] == pytest.approx(by_hand, rel=1e-10)
+
+
 def passage_with_tail(f1_hz, speed_m_s, seed, *, tail_s=TAIL_S, noise_fraction=0.02):
     """Synthetic truck passage (influence lines + damped mode from the entry, tests/synthetic.py)
     running `tail_s` past the tail's start, with white noise of `noise_fraction` of each gauge's
