@@ -18,7 +18,8 @@ the crossing (2,069 samples to the tail's start) plus a 2 s free-vibration tail 
   replaced by a no-op, on the same claimed passage, in wall and in thread CPU time;
 * the target from issue 12: f1 adds under 0.3 ms per passage.
 
-Run: ``.venv/bin/python bench/bench_f1.py``
+With one BLAS thread, as deployed (set before numpy is imported, unless the environment says
+otherwise). Run: ``.venv/bin/python bench/bench_f1.py``
 """
 
 from __future__ import annotations
@@ -29,6 +30,12 @@ import statistics
 import sys
 import time
 from pathlib import Path
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    # One BLAS thread, as the Dockerfile runs the worker: on 2 cores, OpenBLAS's helper threads
+    # spinning after a product took CPU from the timed thread (1.9 instead of 1.2 ms for the
+    # worker step without f1, 2.5 instead of 1.5 with it).
+    os.environ.setdefault(_var, "1")
 
 import numpy as np
 from scipy.optimize import least_squares

@@ -610,14 +610,18 @@ def _fit_damped_sinusoid(
     work[:, 1].imag = y
     columns = work.view(np.float64)
     phasor, t_phasor = work[:, 0], work[:, 2]
+    # Complex times: a complex-by-real product casts the real operand on every call.
+    t_complex = t.astype(np.complex128)
+    exponent = np.empty(m, dtype=np.complex128)
     # exp(-alpha t) overflows past 709: a trial that far out is rejected unevaluated.
     t_max = max(abs(float(t[0])), abs(float(t[-1])))
 
     def project(alpha: float, omega: float) -> _Projection | None:
         if abs(alpha) * t_max > 700.0:
             return None
-        np.exp(complex(-alpha, omega) * t, out=phasor)
-        np.multiply(phasor, t, out=t_phasor)
+        np.multiply(t_complex, complex(-alpha, omega), out=exponent)
+        np.exp(exponent, out=phasor)
+        np.multiply(phasor, t_complex, out=t_phasor)
         try:
             return _Projection((columns.T @ columns).tolist())
         except (ValueError, ZeroDivisionError):  # cos, sin, 1 dependent (w = 0): no sqrt
