@@ -33,8 +33,8 @@ from pathlib import Path
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     # One BLAS thread, as the Dockerfile runs the worker: on 2 cores, OpenBLAS's helper threads
-    # spinning after a product took CPU from the timed thread (1.9 instead of 1.2 ms for the
-    # worker step without f1, 2.5 instead of 1.5 with it).
+    # spinning after a product took CPU from the timed thread (at load 4-6, 1.9 instead of 1.2 ms
+    # for the worker step without f1, 2.5 instead of 1.5 with it).
     os.environ.setdefault(_var, "1")
 
 import numpy as np
