@@ -50,7 +50,7 @@ def measure(tuned: bool) -> dict[str, float]:
     crossing = np.ascontiguousarray(strain[:, :2000])
 
     figures = {"encode_traces 15 x 2,000": median_ms(lambda: trace_codec.encode_traces(crossing), 1000)}
-    with_f1, without_f1, _ = worker_step_ms(strain)
+    with_f1, without_f1, *_ = worker_step_ms(strain)
     figures["worker analyse_one (with f1)"] = with_f1
     figures["worker analyse_one (f1 a no-op)"] = without_f1
     floor = ingestion_floor_cpu_ms()
