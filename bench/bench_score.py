@@ -32,7 +32,7 @@ from app.db.models import Baseline, Bridge
 from app.db.repositories.baselines import baseline_bin_arrays
 from app.db.repositories.windows import accumulator_arrays, window_starts_of
 from app.services import damage_index
-from app.services.baselines import calibrate
+from app.services.baselines import SCORE_PSEUDO_WINDOWS, calibrate
 
 TARGET_OVERHEAD = 0.10
 
@@ -111,7 +111,7 @@ def main() -> None:
             f"({score_call_s / BATCH / without * 100:.1f} % of the worker's CPU per passage)"
         )
         print(
-            f"calibration of a {members}-passage baseline ({per_window} per pseudo-window, 1000 "
+            f"calibration of a {members}-passage baseline ({per_window} per pseudo-window, {SCORE_PSEUDO_WINDOWS} "
             f"pseudo-windows): median {statistics.median(calibration_s) * 1e3:.0f} ms"
         )
     finally:

@@ -103,7 +103,11 @@ def score_from_scratch(session: Session, bridge: Bridge, baseline_id: int) -> di
         daf_matrix, member_bins, m, n_pseudo_windows=SCORE_PSEUDO_WINDOWS, seed=SCORE_CALIBRATION_SEED
     )
     calibration = ScoreCalibration(
-        calibration.mean_z2, calibration.dispersion, calibration.n_pseudo_windows, m
+        calibration.mean_z2,
+        calibration.dispersion,
+        calibration.n_pseudo_windows,
+        m,
+        calibration.third_cumulant,
     )
 
     rows = session.execute(

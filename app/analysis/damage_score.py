@@ -16,10 +16,20 @@ baseline (a passage's scatter about its bin's mean: vehicle, road and noise). Wi
 independent, normal DAFs each ``z`` is standard normal and ``Q = sum z**2`` over the ``k`` used
 cells is chi-square with ``k`` degrees of freedom. Sensors are not independent (one truck
 excites them all), so ``Q`` is over-dispersed; the baseline's own passages measure by how much:
-the calibration gives ``E[Q] = mean_z2 * k`` and ``Var[Q] = 2 * dispersion * k``, and ``Q`` is
-read as a scaled chi-square ``a * chi2(nu)`` with those two moments (Satterthwaite):
-``a = dispersion / mean_z2``, ``nu = mean_z2**2 * k / dispersion``. The p-value is
-``P(a * chi2(nu) >= Q)``, and the **score** is the standard normal quantile of ``1 - p``: a
+the calibration gives the first three cumulants of ``Q`` per used cell, ``E[Q] = mean_z2 * k``,
+``Var[Q] = 2 * dispersion * k`` and ``k3[Q] = 8 * third_cumulant * k`` (each 1 per cell for
+independent standard normal cells; cumulants of independent blocks add, so they scale with ``k``),
+and ``Q`` is read as a shifted scaled chi-square ``c + a * chi2(nu)`` with those three cumulants
+(Pearson's three-moment approximation of a quadratic form, as in Imhof 1961, section 4):
+``a = k3 / (4 k2)``, ``nu = 8 k2**3 / k3**2``, ``c = k1 - a nu``. Why three and not two: correlated
+sensors make ``Q`` a sum of chi-squares with unequal weights, whose upper tail is heavier than
+that of the scaled chi-square with the same mean and variance (Satterthwaite's two-moment
+reading, ``c = 0``): in ``shm-sim study``'s reference setting the healthy ``Q`` of a day has a
+skewness of about 0.4 where the two-moment fit implies 0.24, and the two-moment reading gave about
+1.8 false alarms a year for the 1 stated, the three-moment one about 1.2 (1.0 with the windows' own
+cumulants). A calibration stored without a third cumulant (``None``) is read with two moments.
+The p-value is ``P(c + a * chi2(nu) >= Q)``, and the **score** is the standard normal quantile of
+``1 - p``: a
 healthy window's score is N(0, 1) whatever ``k`` is, and a threshold is one number,
 ``norm.isf(alpha)`` for a false-alarm probability ``alpha`` per window (2.78 for one false
 alarm a year with daily windows). Squares, not signed differences, since damage raises the DAF
@@ -28,7 +38,12 @@ at some speeds and lowers it at others.
 Assumptions: the window's passages and the baseline's are independent draws of the same
 vehicle class; within a bin a sensor's DAF scatter does not depend on the speed (pooled
 ``sigma_s``); the over-dispersion from the sensors' correlation is the same in every window
-(it is a property of the bridge and its gauges, measured once per baseline).
+(it is a property of the bridge and its gauges, measured once per baseline). The threshold is
+in the far tail (``alpha`` = 0.0027 for a day), so the cumulants' sampling error matters: an
+under-estimated variance or third cumulant lowers the effective threshold more than an
+over-estimate raises it, so noisy moments raise the average false-alarm rate. Hence 2,000
+pseudo-windows by default (the variance to about 5 %, measured: with 400 the study's one-day
+rate was about 1.5 a year with three moments, with 2,000 about 1.2).
 
 The noise floor. With the same model, a healthy cell's ``|m_w - m_b|`` has the expectation
 ``sqrt(2/pi) * sigma_s * sqrt(1/n_w + 1/n_b)``; put through equation (10)'s averaging over the
@@ -57,6 +72,7 @@ __all__ = [
     "di_noise_floor_percents",
     "false_alarm_probability",
     "pooled_residual_sd",
+    "q_upper_tail",
     "score_threshold",
 ]
 
@@ -81,19 +97,26 @@ class ScoreCalibration:
         Healthy pseudo-windows the moments come from (0: theoretical, uncalibrated).
     passages_per_window : int
         Passages per pseudo-window (the bridge's usual window).
+    third_cumulant : float or None
+        ``k3[Q] / (8 k)``: 1 for independent cells; larger when sensors are correlated (a heavier
+        upper tail than ``dispersion`` alone implies). None (calibrations stored before it was
+        measured) or not positive: ``Q`` is read with its first two cumulants.
     """
 
     mean_z2: float
     dispersion: float
     n_pseudo_windows: int
     passages_per_window: int
+    third_cumulant: float | None = None
 
     @property
     def calibrated(self) -> bool:
         return self.n_pseudo_windows >= MIN_PSEUDO_WINDOWS
 
 
-UNCALIBRATED = ScoreCalibration(mean_z2=1.0, dispersion=1.0, n_pseudo_windows=0, passages_per_window=0)
+UNCALIBRATED = ScoreCalibration(
+    mean_z2=1.0, dispersion=1.0, n_pseudo_windows=0, passages_per_window=0, third_cumulant=1.0
+)
 """The independent-cells model: anti-conservative for correlated sensors; use a calibration."""
 
 
@@ -186,7 +209,7 @@ def _cell_z(
     min_window_passages: int,
     min_baseline_passages: int,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    sd = residual_sd[:, None]
+    sd = residual_sd[..., None]  # (n_sensors,) or (n_windows, n_sensors)
     with np.errstate(invalid="ignore", divide="ignore"):
         used = (
             (window_count >= min_window_passages)
@@ -304,17 +327,47 @@ class WindowsDamageScore:
     q_by_group: NDArray[np.float64]
 
 
+def q_upper_tail(q: ArrayLike, n_cells: ArrayLike, calibration: ScoreCalibration) -> NDArray[np.float64]:
+    """``P(Q_healthy >= q)`` for ``Q`` over ``n_cells`` cells, read with the calibration's cumulants.
+
+    Three cumulants (module docstring): ``Q ~ c + a chi2(nu)`` with ``a = k3 / (4 k2)``,
+    ``nu = 8 k2**3 / k3**2``, ``c = k1 - a nu``; two when the calibration has no positive
+    third cumulant (``c = 0``, Satterthwaite). ``q`` below ``c`` has probability 1.
+
+    Examples
+    --------
+    Independent cells (`UNCALIBRATED`): the chi-square's own tail, exp(-Q/2) for two cells.
+
+    >>> round(float(q_upper_tail(2.0, 2, UNCALIBRATED)), 4)
+    0.3679
+    """
+    q_arr = np.asarray(q, dtype=np.float64)
+    cells = np.maximum(np.asarray(n_cells), 1).astype(np.float64)
+    k1 = calibration.mean_z2 * cells
+    k2 = 2.0 * calibration.dispersion * cells
+    third = calibration.third_cumulant
+    if third is not None and np.isfinite(third) and third > 0:
+        k3 = 8.0 * third * cells
+        scale = k3 / (4.0 * k2)
+        dof = 8.0 * k2**3 / k3**2
+        shift = k1 - scale * dof
+    else:  # two cumulants: Satterthwaite's scaled chi-square
+        scale = k2 / (2.0 * k1)
+        dof = 2.0 * k1**2 / k2
+        shift = np.zeros_like(k1)
+    return np.asarray(special.gammaincc(dof / 2.0, np.maximum(q_arr - shift, 0.0) / scale / 2.0))
+
+
 def _scores_from_q(
     q: NDArray[np.float64], k: NDArray[np.int64], calibration: ScoreCalibration
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """`_score_from_q` on arrays: (score, p-value), NaN where ``k == 0``.
+    """(score, p-value) of ``Q`` over ``k`` cells (`q_upper_tail`), NaN where ``k == 0``.
 
     Scores are bounded to +-MAX_SCORE on both sides: p = 1 (Q = 0, a window identical to its
-    baseline) is a score of minus infinity, which JSON cannot carry.
+    baseline, or ``Q`` below the three-cumulant shift ``c``) is a score of minus infinity, which
+    JSON cannot carry.
     """
-    scale = calibration.dispersion / calibration.mean_z2
-    dof = calibration.mean_z2**2 * np.maximum(k, 1) / calibration.dispersion
-    p = special.gammaincc(dof / 2.0, q / scale / 2.0)
+    p = q_upper_tail(q, k, calibration)
     with np.errstate(divide="ignore", invalid="ignore"):
         score = np.clip(-special.ndtri(p), -MAX_SCORE, MAX_SCORE)
     empty = k == 0
@@ -447,16 +500,34 @@ def _cell_sums(
     daf: NDArray[np.float64], cell_of_passage: NDArray[np.int64], n_bins: int
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Count, sum and sum of squares per (sensor, bin) of passages' DAFs (NaN left out)."""
+    count, total, total_sq = _batch_cell_sums(daf, cell_of_passage, n_bins, np.arange(daf.shape[0])[None, :])
+    return count[0], total[0], total_sq[0]
+
+
+def _batch_cell_sums(
+    daf: NDArray[np.float64], cell_of_passage: NDArray[np.int64], n_bins: int, rows: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """`_cell_sums` of many sets of passages at once: ``rows`` (n_sets, m) -> (n_sets, n_sensors, n_bins)."""
+    n_sets = rows.shape[0]
     n_sensors = daf.shape[1]
-    finite = np.isfinite(daf)
-    flat = (np.arange(n_sensors)[None, :] * n_bins + cell_of_passage[:, None])[finite]
-    values = daf[finite]
-    size = n_sensors * n_bins
-    count = np.bincount(flat, minlength=size).astype(np.float64)
-    total = np.bincount(flat, weights=values, minlength=size).astype(np.float64)
-    total_sq = np.bincount(flat, weights=values * values, minlength=size).astype(np.float64)
-    shape = (n_sensors, n_bins)
-    return count.reshape(shape), total.reshape(shape), total_sq.reshape(shape)
+    values = daf[rows]  # (n_sets, m, n_sensors)
+    finite = np.isfinite(values)
+    flat = (
+        np.arange(n_sets)[:, None, None] * (n_sensors * n_bins)
+        + np.arange(n_sensors)[None, None, :] * n_bins
+        + cell_of_passage[rows][:, :, None]
+    )[finite]
+    v = values[finite]
+    size = n_sets * n_sensors * n_bins
+    shape = (n_sets, n_sensors, n_bins)
+    count = np.bincount(flat, minlength=size).astype(np.float64).reshape(shape)
+    total = np.bincount(flat, weights=v, minlength=size).astype(np.float64).reshape(shape)
+    total_sq = np.bincount(flat, weights=v * v, minlength=size).astype(np.float64).reshape(shape)
+    return count, total, total_sq
+
+
+#: Values per batch of pseudo-windows (bounds the calibration's memory to tens of MB).
+_CALIBRATION_BATCH_VALUES = 2_000_000
 
 
 def calibrate_score(
@@ -464,16 +535,19 @@ def calibrate_score(
     velocity_bin: ArrayLike,
     passages_per_window: int,
     *,
-    n_pseudo_windows: int = 1000,
+    n_pseudo_windows: int = 2000,
     seed: int = 0,
     min_window_passages: int = 1,
     min_baseline_passages: int = 3,
 ) -> ScoreCalibration:
-    """Measure the score's healthy moments on a baseline's own passages.
+    """Measure the score's healthy cumulants on a baseline's own passages.
 
     Each pseudo-window draws ``passages_per_window`` of the baseline's passages at random; the
     others are its baseline (so the two never share a passage, as a real window and its
-    baseline do not), and ``Q`` and ``k`` are computed exactly as for a real window.
+    baseline do not), and ``Q`` and ``k`` are computed exactly as for a real window. With
+    ``Q_r``, ``k_r`` of pseudo-window ``r`` and ``e_r = Q_r - mean_z2 * k_r``:
+    ``mean_z2 = sum Q / sum k``, ``dispersion = sum e**2 / (2 sum k)``,
+    ``third_cumulant = sum e**3 / (8 sum k)``.
 
     Parameters
     ----------
@@ -483,6 +557,7 @@ def calibrate_score(
     passages_per_window : int
         The bridge's usual passages per window (of the baseline's class).
     n_pseudo_windows : int
+        Default 2000: the module docstring says why so many.
     seed : int
         For the random draws (a calibration is reproducible).
     min_window_passages, min_baseline_passages : int
@@ -503,27 +578,32 @@ def calibrate_score(
     n_bins = int(cell_of_passage.max()) + 1
     all_count, all_sum, all_sq = _cell_sums(values, cell_of_passage, n_bins)
     rng = np.random.default_rng(seed)
+    batch = max(1, _CALIBRATION_BATCH_VALUES // (m * max(1, values.shape[1])))
     qs = np.empty(n_pseudo_windows)
     ks = np.empty(n_pseudo_windows)
-    for r in range(n_pseudo_windows):
-        chosen = rng.choice(n_passages, size=m, replace=False)
-        w_count, w_sum, w_sq = _cell_sums(values[chosen], cell_of_passage[chosen], n_bins)
+    for first in range(0, n_pseudo_windows, batch):
+        size = min(batch, n_pseudo_windows - first)
+        chosen = np.stack([rng.choice(n_passages, size=m, replace=False) for _ in range(size)])
+        w_count, w_sum, w_sq = _batch_cell_sums(values, cell_of_passage, n_bins, chosen)
         b_count, b_sum, b_sq = all_count - w_count, all_sum - w_sum, all_sq - w_sq
         with np.errstate(invalid="ignore", divide="ignore"):
             w_mean = w_sum / w_count
             b_mean = b_sum / b_count
             b_var = np.where(b_count >= 2, (b_sq - b_sum * b_mean) / (b_count - 1.0), np.nan)
-        sd = pooled_residual_sd(b_count, np.sqrt(np.maximum(b_var, 0.0)))
+        sd = pooled_residual_sd(b_count, np.sqrt(np.maximum(b_var, 0.0)))  # (size, n_sensors)
         z, used = _cell_z(w_count, w_mean, b_count, b_mean, sd, min_window_passages, min_baseline_passages)
-        qs[r] = float((z**2).sum())
-        ks[r] = float(used.sum())
+        qs[first : first + size] = (z**2).sum(axis=(1, 2))
+        ks[first : first + size] = used.sum(axis=(1, 2))
     if ks.sum() == 0:
         return UNCALIBRATED
     mean_z2 = float(qs.sum() / ks.sum())
-    dispersion = float(((qs - mean_z2 * ks) ** 2).sum() / (2.0 * ks.sum()))
+    excess = qs - mean_z2 * ks
+    dispersion = float((excess**2).sum() / (2.0 * ks.sum()))
+    third_cumulant = float((excess**3).sum() / (8.0 * ks.sum()))
     return ScoreCalibration(
         mean_z2=mean_z2,
         dispersion=max(dispersion, 1e-6),
         n_pseudo_windows=n_pseudo_windows,
         passages_per_window=m,
+        third_cumulant=third_cumulant,
     )

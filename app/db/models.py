@@ -312,6 +312,8 @@ class Baseline(Base):
     score_dispersion: Mapped[float | None] = mapped_column(Float, nullable=True)
     score_n_pseudo_windows: Mapped[int | None] = mapped_column(Integer, nullable=True)
     score_passages_per_window: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    # k3[Q] / (8 k); null on baselines calibrated before it was measured (two-cumulant reading).
+    score_third_cumulant: Mapped[float | None] = mapped_column(Float, nullable=True)
     false_alarms_per_year: Mapped[float] = mapped_column(Float, default=1.0, server_default="1.0")
 
     bins: Mapped[list[BaselineBin]] = relationship(

@@ -30,7 +30,7 @@ from app.services.damage_index import DiRules, SensorLayout, recompute_windows
 #: A period still being processed settles within a few worker polls.
 UNSETTLED_RETRY_AFTER_S = 5
 #: Healthy pseudo-windows drawn from a baseline's members to calibrate the damage score.
-SCORE_PSEUDO_WINDOWS = 1000
+SCORE_PSEUDO_WINDOWS = 2000
 #: Fixed, so that building or rebuilding a baseline gives the same calibration every time.
 SCORE_CALIBRATION_SEED = 20261215
 
@@ -77,8 +77,9 @@ def calibrate(session: Session, bridge: Bridge, baseline: Baseline) -> None:
 
     Pseudo-windows of the bridge's usual size (`passages_per_window`) are drawn from the
     members, the rest standing as their baseline (`calibrate_score`); the seed is fixed, so a
-    rebuild from the same DAF rows stores the same calibration. One query; about 0.1-0.5 s
-    of numpy for 1000 pseudo-windows (``bench/bench_score.py``).
+    rebuild from the same DAF rows stores the same calibration. One query and the pseudo-windows
+    in numpy batches (``bench/bench_score.py`` times it; the module docstring of
+    `app.analysis.damage_score` says why 2000).
     """
     daf, velocity_bin = member_daf_matrix(session, baseline.id, [s.id for s in bridge.sensors])
     m = passages_per_window(len(daf), bridge.window_s, baseline.period_start, baseline.period_end)
@@ -88,7 +89,9 @@ def calibrate(session: Session, bridge: Bridge, baseline: Baseline) -> None:
     store_calibration(
         session,
         baseline,
-        ScoreCalibrationRow(result.mean_z2, result.dispersion, result.n_pseudo_windows, m),
+        ScoreCalibrationRow(
+            result.mean_z2, result.dispersion, result.n_pseudo_windows, m, result.third_cumulant
+        ),
     )
 
 

@@ -192,7 +192,9 @@ def calibration_of(bins: BinArrays) -> ScoreCalibration:
     c = bins.calibration
     if c is None:
         return UNCALIBRATED
-    return ScoreCalibration(c.mean_z2, c.dispersion, c.n_pseudo_windows, c.passages_per_window)
+    return ScoreCalibration(
+        c.mean_z2, c.dispersion, c.n_pseudo_windows, c.passages_per_window, c.third_cumulant
+    )
 
 
 def compute_scores(

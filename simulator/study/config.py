@@ -77,7 +77,7 @@ class StudyConfig:
     window_first_day: float = 190.0
     seed: int = 0
     workers: int = 2
-    pseudo_windows: int = 400
+    pseudo_windows: int = 2000
     confounded: bool = True
     velocity_bin_width_m_s: float = 0.3
 

@@ -23,6 +23,7 @@ from app.analysis.damage_score import (
     di_noise_floor_percents,
     false_alarm_probability,
     pooled_residual_sd,
+    q_upper_tail,
     score_threshold,
 )
 
@@ -129,6 +130,53 @@ def test_correlated_sensors_break_the_independent_model_and_the_calibration_rest
     assert (uncalibrated > threshold).mean() > 2.5 * alpha
     # 400 windows at alpha = 0.05: 20 expected false alarms, sd 4.4.
     assert 0.02 < (calibrated > threshold).mean() < 0.09
+
+
+def _equicorrelated_cumulants(correlation: float, n_sensors: int) -> tuple[float, float]:
+    """Dispersion and third cumulant per cell of Q when a bin's n_sensors z-scores have one
+    common correlation: eigenvalues 1 + (n - 1) rho (once) and 1 - rho; tr(C**r) / n."""
+    eig = np.array([1.0 + (n_sensors - 1) * correlation] + [1.0 - correlation] * (n_sensors - 1))
+    return float((eig**2).mean()), float((eig**3).mean())
+
+
+def test_three_cumulants_give_the_far_tail_of_correlated_cells_where_two_do_not() -> None:
+    # Q of 20 bins of 15 equicorrelated standard normal z-scores (15 gauges, as the paper's
+    # plate) is exactly 9.4 chi2(20) + 0.4 chi2(280); its tail is drawn directly (numpy's
+    # chi-square generator, not the incomplete gamma function the score uses) and compared at the
+    # one-a-year level.
+    rho, n_sensors, n_bins = 0.6, 15, 20
+    eig_big, eig_small = 1.0 + (n_sensors - 1) * rho, 1.0 - rho
+    rng = np.random.default_rng(11)
+    q = eig_big * rng.chisquare(n_bins, 2_000_000) + eig_small * rng.chisquare(
+        n_bins * (n_sensors - 1), 2_000_000
+    )
+    alpha = 1.0 / 365.25
+    q_alpha = np.quantile(q, 1.0 - alpha)  # 5,476 draws above it: its own error is about 1.4 %
+    dispersion, third = _equicorrelated_cumulants(rho, n_sensors)
+    k = n_sensors * n_bins
+    three = ScoreCalibration(1.0, dispersion, 2000, 100, third_cumulant=third)
+    two = ScoreCalibration(1.0, dispersion, 2000, 100)
+    assert float(q_upper_tail(q_alpha, k, three)) == pytest.approx(alpha, rel=0.1)
+    assert float(q_upper_tail(q_alpha, k, two)) < 0.7 * alpha  # too light a tail: over-alarms (0.58)
+
+
+def test_with_the_two_moment_third_cumulant_the_reading_is_the_two_moment_one() -> None:
+    # The scaled chi-square a chi2(nu) has k3 = 2 k2**2 / k1; given that k3, c = 0 and a, nu agree.
+    two = ScoreCalibration(1.2, 3.0, 2000, 100)
+    implied = ScoreCalibration(1.2, 3.0, 2000, 100, third_cumulant=3.0**2 / 1.2)
+    q = np.array([50.0, 150.0, 400.0])
+    assert q_upper_tail(q, 100, implied) == pytest.approx(q_upper_tail(q, 100, two), rel=1e-9)
+
+
+def test_calibration_measures_the_cumulants_of_correlated_sensors() -> None:
+    rng = np.random.default_rng(12)
+    baseline = passages(rng, 6000, correlation=0.7)
+    calibration = calibrate_score(baseline[1], baseline[0], 150, n_pseudo_windows=2000, seed=13)
+    dispersion, third = _equicorrelated_cumulants(0.7, N_SENSORS)  # 3.45 and 15.2 (3.45**2 = 11.9)
+    assert calibration.mean_z2 == pytest.approx(1.0, rel=0.03)
+    # 2000 pseudo-windows: the variance to about 4 %, the third cumulant to about 12 %.
+    assert calibration.dispersion == pytest.approx(dispersion, rel=0.12)
+    assert calibration.third_cumulant == pytest.approx(third, rel=0.3)
 
 
 def test_a_shift_at_some_speeds_up_and_others_down_is_detected() -> None:

@@ -31,7 +31,7 @@ def test_baseline_shows_its_calibration_and_windows_their_score(client: TestClie
     expected_p = false_alarm_probability(86_400.0, 1.0)
     calibration = client.get(created.headers["location"]).json()["calibration"]
     assert calibration["calibrated"] is True
-    assert calibration["n_pseudo_windows"] == 1000 and calibration["passages_per_window"] == 40
+    assert calibration["n_pseudo_windows"] == 2000 and calibration["passages_per_window"] == 40
     assert calibration["false_alarms_per_year"] == 1.0
     assert calibration["false_alarm_probability_per_window"] == pytest.approx(expected_p)
     assert (
@@ -40,6 +40,7 @@ def test_baseline_shows_its_calibration_and_windows_their_score(client: TestClie
         == pytest.approx(2.778, abs=1e-3)
     )
     assert 0.5 < calibration["mean_z2"] < 2 and calibration["dispersion"] > 0
+    assert calibration["third_cumulant"] is not None
     assert created.json()["calibration"] == calibration
 
     page = client.get(f"/v1/bridges/{bridge_id}/damage-index").json()

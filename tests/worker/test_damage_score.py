@@ -13,7 +13,7 @@ from app.db.engine import unit_of_work
 from app.db.models import Baseline, Bridge, DamageWindow
 from app.db.repositories.baselines import baseline_bin_arrays
 from app.db.repositories.windows import accumulator_arrays
-from app.services.baselines import create_baseline
+from app.services.baselines import SCORE_PSEUDO_WINDOWS, create_baseline
 from app.services.damage_index import DiRules, SensorLayout, compute_scores
 from app.services.windows import window_bounds
 from app.worker.loop import Worker
@@ -63,9 +63,10 @@ def test_stored_score_equals_scratch_and_separates_damage(factory, database_url:
         calibration = scratch.pop("calibration")
         # The stored calibration is the one redone from the members' DAF rows.
         assert baseline.score_passages_per_window == 40 == calibration.passages_per_window
-        assert baseline.score_n_pseudo_windows == 1000
+        assert baseline.score_n_pseudo_windows == SCORE_PSEUDO_WINDOWS == 2000
         assert baseline.score_mean_z2 == pytest.approx(calibration.mean_z2, rel=1e-9)
         assert baseline.score_dispersion == pytest.approx(calibration.dispersion, rel=1e-9)
+        assert baseline.score_third_cumulant == pytest.approx(calibration.third_cumulant, rel=1e-9)
         windows = _stored(session, bridge_id)
         assert set(scratch) == set(windows)
         for start, window in windows.items():

@@ -55,6 +55,11 @@ class ScoreCalibrationRead(BaseModel):
     dispersion: float | None = Field(
         description="Var[Q] / (2 per cell): 1 for independent sensors, larger when they move together."
     )
+    third_cumulant: float | None = Field(
+        default=None,
+        description="Third cumulant of Q / (8 per cell): 1 for independent sensors; with it the score "
+        "reads Q's heavier upper tail (null: calibrated before it was measured, two cumulants used).",
+    )
     n_pseudo_windows: int = Field(description="Healthy pseudo-windows drawn from the baseline's passages.")
     passages_per_window: int = Field(description="Passages per pseudo-window: the bridge's usual window.")
     false_alarms_per_year: float = Field(description="Stated false-alarm rate per bridge-year.")

@@ -72,6 +72,7 @@ class ScoreCalibrationRow:
     dispersion: float
     n_pseudo_windows: int
     passages_per_window: int
+    third_cumulant: float | None = None  # None: calibrated before it was measured
 
 
 @dataclass(frozen=True)
@@ -103,11 +104,12 @@ def baseline_bin_arrays(session: Session, baseline_id: int) -> BinArrays | None:
             Baseline.score_dispersion,
             Baseline.score_n_pseudo_windows,
             Baseline.score_passages_per_window,
+            Baseline.score_third_cumulant,
         ).where(Baseline.id == baseline_id)
     ).first()
     if head is None:
         return None
-    vehicle_class, mean_z2, dispersion, n_pseudo, per_window = head
+    vehicle_class, mean_z2, dispersion, n_pseudo, per_window, third = head
     b = BaselineBin
     portable = select(b.sensor_id, b.velocity_bin, b.count, b.mean_daf, b.std_daf).where(
         b.baseline_id == baseline_id
@@ -120,7 +122,13 @@ def baseline_bin_arrays(session: Session, baseline_id: int) -> BinArrays | None:
         {"baseline_id": baseline_id},
     )
     calibration = (
-        ScoreCalibrationRow(float(mean_z2), float(dispersion), int(n_pseudo or 0), int(per_window or 0))
+        ScoreCalibrationRow(
+            float(mean_z2),
+            float(dispersion),
+            int(n_pseudo or 0),
+            int(per_window or 0),
+            None if third is None else float(third),
+        )
         if mean_z2 is not None and dispersion is not None
         else None
     )
@@ -265,6 +273,7 @@ def store_calibration(session: Session, baseline: Baseline, calibration: ScoreCa
     baseline.score_dispersion = calibration.dispersion
     baseline.score_n_pseudo_windows = calibration.n_pseudo_windows
     baseline.score_passages_per_window = calibration.passages_per_window
+    baseline.score_third_cumulant = calibration.third_cumulant
 
 
 def replace_bins(session: Session, baseline_id: int, bins: Sequence[BaselineBin]) -> None:
