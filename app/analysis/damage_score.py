@@ -57,7 +57,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import special, stats
+from scipy import sparse, special, stats
 
 __all__ = [
     "MIN_PSEUDO_WINDOWS",
@@ -331,8 +331,9 @@ def q_upper_tail(q: ArrayLike, n_cells: ArrayLike, calibration: ScoreCalibration
     """``P(Q_healthy >= q)`` for ``Q`` over ``n_cells`` cells, read with the calibration's cumulants.
 
     Three cumulants (module docstring): ``Q ~ c + a chi2(nu)`` with ``a = k3 / (4 k2)``,
-    ``nu = 8 k2**3 / k3**2``, ``c = k1 - a nu``; two when the calibration has no positive
-    third cumulant (``c = 0``, Satterthwaite). ``q`` below ``c`` has probability 1.
+    ``nu = 8 k2**3 / k3**2``, ``c = k1 - a nu``, for ``q`` at or above the mean ``k1``; below it
+    the two-cumulant lower tail, scaled to meet that reading at ``k1``. Two cumulants throughout
+    (``c = 0``, Satterthwaite) when the calibration has no positive third cumulant.
 
     Examples
     --------
@@ -341,21 +342,40 @@ def q_upper_tail(q: ArrayLike, n_cells: ArrayLike, calibration: ScoreCalibration
     >>> round(float(q_upper_tail(2.0, 2, UNCALIBRATED)), 4)
     0.3679
     """
-    q_arr = np.asarray(q, dtype=np.float64)
-    cells = np.maximum(np.asarray(n_cells), 1).astype(np.float64)
+    return _tails(np.asarray(q, dtype=np.float64), np.asarray(n_cells), calibration)[0]
+
+
+def _tails(
+    q: NDArray[np.float64], n_cells: NDArray[np.int64], calibration: ScoreCalibration
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(``P(Q >= q)``, ``P(Q < q)``) of `q_upper_tail`, each computed directly (no ``1 - p``
+    rounding in either tail)."""
+    cells = np.maximum(n_cells, 1).astype(np.float64)
     k1 = calibration.mean_z2 * cells
     k2 = 2.0 * calibration.dispersion * cells
+    scale2 = k2 / (2.0 * k1)  # two cumulants: Satterthwaite's scaled chi-square
+    dof2 = 2.0 * k1**2 / k2
+    x2 = np.maximum(q, 0.0) / scale2 / 2.0
     third = calibration.third_cumulant
-    if third is not None and np.isfinite(third) and third > 0:
-        k3 = 8.0 * third * cells
-        scale = k3 / (4.0 * k2)
-        dof = 8.0 * k2**3 / k3**2
-        shift = k1 - scale * dof
-    else:  # two cumulants: Satterthwaite's scaled chi-square
-        scale = k2 / (2.0 * k1)
-        dof = 2.0 * k1**2 / k2
-        shift = np.zeros_like(k1)
-    return np.asarray(special.gammaincc(dof / 2.0, np.maximum(q_arr - shift, 0.0) / scale / 2.0))
+    if third is None or not np.isfinite(third) or third <= 0:
+        return np.asarray(special.gammaincc(dof2 / 2.0, x2)), np.asarray(special.gammainc(dof2 / 2.0, x2))
+    k3 = 8.0 * third * cells
+    scale = k3 / (4.0 * k2)
+    dof = 8.0 * k2**3 / k3**2
+    shift = k1 - scale * dof
+    x3 = np.maximum(q - shift, 0.0) / scale / 2.0
+    # Below the mean the fitted shift c would put a floor under Q (p = 1 for Q <= c, a score of
+    # minus infinity for a healthy window): there the two-cumulant lower tail is used, scaled to
+    # join the three-cumulant reading at the mean (continuous and monotone). Alarms, in the upper
+    # tail, are unaffected.
+    below_at_mean = special.gammainc(dof / 2.0, np.maximum(k1 - shift, 0.0) / scale / 2.0)
+    lower_low = (
+        below_at_mean * special.gammainc(dof2 / 2.0, x2) / special.gammainc(dof2 / 2.0, k1 / scale2 / 2.0)
+    )
+    low = q < k1
+    upper = np.where(low, 1.0 - lower_low, special.gammaincc(dof / 2.0, x3))
+    lower = np.where(low, lower_low, special.gammainc(dof / 2.0, x3))
+    return np.asarray(upper), np.asarray(lower)
 
 
 def _scores_from_q(
@@ -363,13 +383,13 @@ def _scores_from_q(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(score, p-value) of ``Q`` over ``k`` cells (`q_upper_tail`), NaN where ``k == 0``.
 
-    Scores are bounded to +-MAX_SCORE on both sides: p = 1 (Q = 0, a window identical to its
-    baseline, or ``Q`` below the three-cumulant shift ``c``) is a score of minus infinity, which
-    JSON cannot carry.
+    The score is ``-ndtri(p)``, taken as ``ndtri(P(Q < q))`` in the lower half so a low ``Q`` is
+    not lost to ``1 - p`` rounding. Scores are bounded to +-MAX_SCORE on both sides: p = 1 (Q = 0,
+    a window identical to its baseline) is a score of minus infinity, which JSON cannot carry.
     """
-    p = q_upper_tail(q, k, calibration)
+    p, lower = _tails(q, k, calibration)
     with np.errstate(divide="ignore", invalid="ignore"):
-        score = np.clip(-special.ndtri(p), -MAX_SCORE, MAX_SCORE)
+        score = np.clip(np.where(lower < p, special.ndtri(lower), -special.ndtri(p)), -MAX_SCORE, MAX_SCORE)
     empty = k == 0
     return np.where(empty, np.nan, score), np.where(empty, np.nan, p)
 
@@ -496,38 +516,32 @@ def di_noise_floor_percent(
     return None if np.isnan(floor) else float(floor)
 
 
-def _cell_sums(
+def _passage_cell_matrix(
     daf: NDArray[np.float64], cell_of_passage: NDArray[np.int64], n_bins: int
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Count, sum and sum of squares per (sensor, bin) of passages' DAFs (NaN left out)."""
-    count, total, total_sq = _batch_cell_sums(daf, cell_of_passage, n_bins, np.arange(daf.shape[0])[None, :])
-    return count[0], total[0], total_sq[0]
+) -> sparse.csr_matrix:
+    """Each passage's 1, DAF and DAF**2 in its (sensor, bin) cells, NaN left out.
+
+    Shape (n_passages, 3 * n_sensors * n_bins): columns ``[count | sum | sum of squares]``, each
+    block in (sensor, bin) order. A set of passages' cell sums is a row of ``W @ X`` for the
+    set's 0/1 incidence row ``W``: sparse products, not a gather of every pseudo-window's DAFs.
+    """
+    n_passages, n_sensors = daf.shape
+    finite = np.isfinite(daf)
+    rows = np.broadcast_to(np.arange(n_passages)[:, None], daf.shape)[finite]
+    cells = (np.arange(n_sensors)[None, :] * n_bins + cell_of_passage[:, None])[finite]
+    values = daf[finite]
+    block = n_sensors * n_bins
+    return sparse.csr_matrix(
+        (
+            np.concatenate([np.ones_like(values), values, values * values]),
+            (np.tile(rows, 3), np.concatenate([cells, cells + block, cells + 2 * block])),
+        ),
+        shape=(n_passages, 3 * block),
+    )
 
 
-def _batch_cell_sums(
-    daf: NDArray[np.float64], cell_of_passage: NDArray[np.int64], n_bins: int, rows: NDArray[np.int64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """`_cell_sums` of many sets of passages at once: ``rows`` (n_sets, m) -> (n_sets, n_sensors, n_bins)."""
-    n_sets = rows.shape[0]
-    n_sensors = daf.shape[1]
-    values = daf[rows]  # (n_sets, m, n_sensors)
-    finite = np.isfinite(values)
-    flat = (
-        np.arange(n_sets)[:, None, None] * (n_sensors * n_bins)
-        + np.arange(n_sensors)[None, None, :] * n_bins
-        + cell_of_passage[rows][:, :, None]
-    )[finite]
-    v = values[finite]
-    size = n_sets * n_sensors * n_bins
-    shape = (n_sets, n_sensors, n_bins)
-    count = np.bincount(flat, minlength=size).astype(np.float64).reshape(shape)
-    total = np.bincount(flat, weights=v, minlength=size).astype(np.float64).reshape(shape)
-    total_sq = np.bincount(flat, weights=v * v, minlength=size).astype(np.float64).reshape(shape)
-    return count, total, total_sq
-
-
-#: Values per batch of pseudo-windows (bounds the calibration's memory to tens of MB).
-_CALIBRATION_BATCH_VALUES = 2_000_000
+#: Entries per batch of pseudo-windows (bounds the calibration's memory to tens of MB).
+_CALIBRATION_BATCH_ENTRIES = 2_000_000
 
 
 def calibrate_score(
@@ -576,15 +590,22 @@ def calibrate_score(
         return UNCALIBRATED
     _, cell_of_passage = np.unique(bins, return_inverse=True)
     n_bins = int(cell_of_passage.max()) + 1
-    all_count, all_sum, all_sq = _cell_sums(values, cell_of_passage, n_bins)
+    n_sensors = values.shape[1]
+    shape = (3, n_sensors, n_bins)
+    x = _passage_cell_matrix(values, cell_of_passage, n_bins)
+    all_count, all_sum, all_sq = np.asarray(x.sum(axis=0)).reshape(shape)
     rng = np.random.default_rng(seed)
-    batch = max(1, _CALIBRATION_BATCH_VALUES // (m * max(1, values.shape[1])))
+    batch = max(1, min(_CALIBRATION_BATCH_ENTRIES // x.shape[1], _CALIBRATION_BATCH_ENTRIES // m))
     qs = np.empty(n_pseudo_windows)
     ks = np.empty(n_pseudo_windows)
     for first in range(0, n_pseudo_windows, batch):
         size = min(batch, n_pseudo_windows - first)
         chosen = np.stack([rng.choice(n_passages, size=m, replace=False) for _ in range(size)])
-        w_count, w_sum, w_sq = _batch_cell_sums(values, cell_of_passage, n_bins, chosen)
+        incidence = sparse.csr_matrix(
+            (np.ones(size * m), chosen.ravel(), np.arange(0, size * m + 1, m)), shape=(size, n_passages)
+        )
+        sums = (incidence @ x).toarray().reshape(size, *shape)
+        w_count, w_sum, w_sq = sums[:, 0], sums[:, 1], sums[:, 2]
         b_count, b_sum, b_sq = all_count - w_count, all_sum - w_sum, all_sq - w_sq
         with np.errstate(invalid="ignore", divide="ignore"):
             w_mean = w_sum / w_count

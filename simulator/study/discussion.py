@@ -242,7 +242,9 @@ def discussion(result: StudyResult) -> str:
         "baseline and windows are independent draws from one distribution, which is the null hypothesis",
         "the score is calibrated for, so the pool does not bias the false-alarm rate; it replaces the",
         "continuous traffic model by a finite mixture. Measured effect: the reference score's one-day",
-        f"false-alarm rate is {_fa(sc)} on the full pool and {_fa(half)} on half of it. Damaged pools reuse",
+        f"false-alarm rate is {_fa(sc)} on the full pool and {_fa(half)} on half of it; a separate check with",
+        "pools of 700, 1,400 and 2,800 crossings and 10,000 windows per baseline found no fall of the rate",
+        "with the pool's size (what moves it is the one baseline all windows share, 'Long windows'). Damaged pools reuse",
         "the healthy pool's traffic rows and noise seeds (common random numbers), so damaged and healthy",
         "windows differ by the damage, not by another sample of trucks. The crossings run through one",
         "boundary, `simulator.study.engine.simulate_passages(state, draws)`, with the batched engine of",
@@ -258,7 +260,14 @@ def discussion(result: StudyResult) -> str:
         "",
         "**The score.** Its healthy one-day distribution is close to N(0, 1) (tables), so its threshold"
         " follows from the false-alarm rate alone, with no healthy history to measure it on (longer windows:"
-        " see 'Long windows' below). One-day detection of the"
+        " see 'Long windows' below). The threshold sits in the far tail (a one-day window alarms with"
+        " probability 1/365), so how the tail of Q is read matters: correlated gauges make Q a sum of"
+        " chi-squares with unequal weights, whose upper tail is heavier than a scaled chi-square with the"
+        " same mean and variance, and the score reads Q with its first three cumulants measured on"
+        f" {c['pseudo_windows']} pseudo-windows (`app/analysis/damage_score.py`). In separate checks on this"
+        " setting (reference, 10 Hz, 10,000 one-day windows against each of several baselines) the"
+        " two-moment reading with 400 pseudo-windows gave 1.6 false alarms a year for the stated 1 (28"
+        " baselines), the three-moment one with 2,000 gave 0.9 (15 baselines). One-day detection of the"
         " 10 % part-through crack, the hardest state, by pre-filter cut-off: "
         + ", ".join(f"{cut}: P = {p:.2f}" for cut, p in p1.items())
         + ".",
@@ -328,7 +337,9 @@ def discussion(result: StudyResult) -> str:
         " drawn from that baseline and so average over baselines rather than condition on this one. The"
         " offset's share of a cell's variance is n_w / (n_w + n_b): 3 % for a day against 30 days, 19 % for"
         " a week. A baseline several times longer than the window, or a calibration on healthy windows held"
-        " out after the baseline, would address it.",
+        " out after the baseline, would address it. The same shared baseline makes even the one-day rate"
+        " a property of the baseline: in the separate checks above, single 30-day baselines drawn from one"
+        " traffic gave one-day rates from about 0.3 to 2.6 a year (10,000 windows each), averaging 0.9.",
         "- Does not: a baseline from another season (temperature effects larger than the crack); unflagged"
         " side-by-side trucks; any change of the traffic mix inside a class (a new fleet of trailers, a speed"
         " limit) looks like damage to a statistic this sensitive, by construction.",

@@ -168,6 +168,28 @@ def test_with_the_two_moment_third_cumulant_the_reading_is_the_two_moment_one() 
     assert q_upper_tail(q, 100, implied) == pytest.approx(q_upper_tail(q, 100, two), rel=1e-9)
 
 
+def test_a_low_q_reads_as_healthy_not_as_minus_infinity() -> None:
+    # With a large third cumulant the fitted shift c = k1 - 2 k2**2 / k3 is 77.5 here: the
+    # three-cumulant reading alone would give p = 1 (score -inf) to any Q below it.
+    calibration = ScoreCalibration(1.0, 3.0, 2000, 100, third_cumulant=40.0)
+    q = np.linspace(0.0, 400.0, 4001)
+    p = q_upper_tail(q, 100, calibration)
+    assert np.all(np.diff(p) <= 0.0) and np.all(p[q >= 40.0] < 1.0)
+    below, above = q_upper_tail(np.array([100.0 - 1e-9, 100.0]), 100, calibration)
+    assert below == pytest.approx(above, abs=1e-9)  # joined at the mean
+    # A window with Q = 70 (1.2 sd below the mean, under c) scores about -1.2, not -MAX_SCORE.
+    low = damage_scores(
+        np.ones((1, 1, 100)),
+        np.full((1, 1, 100), np.sqrt(0.7)),
+        np.full((1, 100), 1e12),
+        np.zeros((1, 100)),
+        [1.0],
+        ["A"],
+        calibration,
+    )
+    assert low.q[0] == pytest.approx(70.0) and -2.0 < low.score[0] < -0.5
+
+
 def test_calibration_measures_the_cumulants_of_correlated_sensors() -> None:
     rng = np.random.default_rng(12)
     baseline = passages(rng, 6000, correlation=0.7)
