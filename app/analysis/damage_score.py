@@ -24,13 +24,14 @@ and ``Q`` is read as a shifted scaled chi-square ``c + a * chi2(nu)`` with those
 ``a = k3 / (4 k2)``, ``nu = 8 k2**3 / k3**2``, ``c = k1 - a nu``. Why three and not two: correlated
 sensors make ``Q`` a sum of chi-squares with unequal weights, whose upper tail is heavier than
 that of the scaled chi-square with the same mean and variance (Satterthwaite's two-moment
-reading, ``c = 0``): in ``shm-sim study``'s reference setting the healthy ``Q`` of a day has a
-skewness of about 0.4 where the two-moment fit implies 0.24, and the two-moment reading gave about
-1.8 false alarms a year for the 1 stated, the three-moment one about 1.2 (1.0 with the windows' own
-cumulants). A calibration stored without a third cumulant (``None``) is read with two moments.
-The p-value is ``P(c + a * chi2(nu) >= Q)``, and the **score** is the standard normal quantile of
-``1 - p``: a
-healthy window's score is N(0, 1) whatever ``k`` is, and a threshold is one number,
+reading, ``c = 0``): in ``shm-sim study``'s reference setting (10 Hz pre-filter, 10,000 one-day
+windows against each of 8 baselines) the healthy ``Q`` of a day has a skewness of about 0.4 where
+the two-moment fit implies 0.24, and with cumulants from 2,000 pseudo-windows the two-moment
+reading gave 1.8 false alarms a year for the stated 1, the three-moment one 1.2 (1.0 with the
+windows' own cumulants; 0.9 on 15 further baselines). A calibration stored without a third
+cumulant (``None``) is read with two moments. The p-value is ``P(c + a * chi2(nu) >= Q)`` (below
+``Q``'s mean, see `q_upper_tail`), and the **score** is the standard normal quantile of
+``1 - p``: a healthy window's score is N(0, 1) whatever ``k`` is, and a threshold is one number,
 ``norm.isf(alpha)`` for a false-alarm probability ``alpha`` per window (2.78 for one false
 alarm a year with daily windows). Squares, not signed differences, since damage raises the DAF
 at some speeds and lowers it at others.
