@@ -28,7 +28,7 @@ reading, ``c = 0``): in ``shm-sim study``'s reference setting (10 Hz pre-filter,
 windows against each of 8 baselines) the healthy ``Q`` of a day has a skewness of about 0.4 where
 the two-moment fit implies 0.24, and with cumulants from 2,000 pseudo-windows the two-moment
 reading gave 1.8 false alarms a year for the stated 1, the three-moment one 1.2 (1.0 with the
-windows' own cumulants; 0.9 on 15 further baselines). A calibration stored without a third
+windows' own cumulants; ``bench/study_score_tail.py`` on 16 other baselines: 1.79 and 1.12). A calibration stored without a third
 cumulant (``None``) is read with two moments. The p-value is ``P(c + a * chi2(nu) >= Q)`` (below
 ``Q``'s mean, see `q_upper_tail`), and the **score** is the standard normal quantile of
 ``1 - p``: a healthy window's score is N(0, 1) whatever ``k`` is, and a threshold is one number,

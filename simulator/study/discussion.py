@@ -243,7 +243,8 @@ def discussion(result: StudyResult) -> str:
         "the score is calibrated for, so the pool does not bias the false-alarm rate; it replaces the",
         "continuous traffic model by a finite mixture. Measured effect: the reference score's one-day",
         f"false-alarm rate is {_fa(sc)} on the full pool and {_fa(half)} on half of it; a separate check with",
-        "pools of 700, 1,400 and 2,800 crossings and 10,000 windows per baseline found no fall of the rate",
+        "pools of 700, 1,400 and 2,800 crossings and 10,000 windows per baseline (`bench/study_score_tail.py",
+        "--pools`) found no fall of the rate",
         "with the pool's size (what moves it is the one baseline all windows share, 'Long windows'). Damaged pools reuse",
         "the healthy pool's traffic rows and noise seeds (common random numbers), so damaged and healthy",
         "windows differ by the damage, not by another sample of trucks. The crossings run through one",
@@ -266,9 +267,9 @@ def discussion(result: StudyResult) -> str:
         " same mean and variance, and the score reads Q with its first three cumulants measured on"
         f" {c['pseudo_windows']} pseudo-windows (`app/analysis/damage_score.py`). In separate checks on this"
         " setting (`bench/study_score_tail.py`: reference, 10 Hz, 10,000 one-day windows against each of"
-        " several baselines) the"
-        " two-moment reading with 400 pseudo-windows gave 1.6 false alarms a year for the stated 1 (28"
-        " baselines), the three-moment one with 2,000 gave 0.9 (15 baselines). One-day detection of the"
+        " 16 baselines from four pools of 700 crossings, seed 1) the three-cumulant reading gave 1.12"
+        " false alarms a year for the stated 1 and the two-cumulant one, from the same 2,000"
+        " pseudo-windows, 1.79. One-day detection of the"
         " 10 % part-through crack, the hardest state, by pre-filter cut-off: "
         + ", ".join(f"{cut}: P = {p:.2f}" for cut, p in p1.items())
         + ".",
@@ -348,7 +349,7 @@ def discussion(result: StudyResult) -> str:
         " a week. A baseline several times longer than the window, or a calibration on healthy windows held"
         " out after the baseline, would address it. The same shared baseline makes even the one-day rate"
         " a property of the baseline: in the separate checks above, single 30-day baselines drawn from one"
-        " traffic gave one-day rates from about 0.3 to 2.6 a year (10,000 windows each), averaging 0.9.",
+        " traffic gave one-day rates from 0.2 to 2.3 a year (10,000 windows each), averaging 1.1.",
         "- Does not: a baseline from another season (temperature effects larger than the crack); unflagged"
         " side-by-side trucks; any change of the traffic mix inside a class (a new fleet of trailers, a speed"
         " limit) looks like damage to a statistic this sensitive, by construction.",
