@@ -242,7 +242,10 @@ def discussion(result: StudyResult) -> str:
         "baseline and windows are independent draws from one distribution, which is the null hypothesis",
         "the score is calibrated for, so the pool does not bias the false-alarm rate; it replaces the",
         "continuous traffic model by a finite mixture. Measured effect: the reference score's one-day",
-        f"false-alarm rate is {_fa(sc)} on the full pool and {_fa(half)} on half of it. Damaged pools reuse",
+        f"false-alarm rate is {_fa(sc)} on the full pool and {_fa(half)} on half of it; a separate check with",
+        "pools of 700, 1,400 and 2,800 crossings and 10,000 windows per baseline (`bench/study_score_tail.py",
+        "--pools`) found no fall of the rate",
+        "with the pool's size (what moves it is the one baseline all windows share, 'Long windows'). Damaged pools reuse",
         "the healthy pool's traffic rows and noise seeds (common random numbers), so damaged and healthy",
         "windows differ by the damage, not by another sample of trucks. The crossings run through one",
         "boundary, `simulator.study.engine.simulate_passages(state, draws)`, with the batched engine of",
@@ -258,7 +261,15 @@ def discussion(result: StudyResult) -> str:
         "",
         "**The score.** Its healthy one-day distribution is close to N(0, 1) (tables), so its threshold"
         " follows from the false-alarm rate alone, with no healthy history to measure it on (longer windows:"
-        " see 'Long windows' below). One-day detection of the"
+        " see 'Long windows' below). The threshold sits in the far tail (a one-day window alarms with"
+        " probability 1/365), so how the tail of Q is read matters: correlated gauges make Q a sum of"
+        " chi-squares with unequal weights, whose upper tail is heavier than a scaled chi-square with the"
+        " same mean and variance, and the score reads Q with its first three cumulants measured on"
+        f" {c['pseudo_windows']} pseudo-windows (`app/analysis/damage_score.py`). In separate checks on this"
+        " setting (`bench/study_score_tail.py`: reference, 10 Hz, 10,000 one-day windows against each of"
+        " 16 baselines from four pools of 700 crossings, seed 1) the three-cumulant reading gave 1.12"
+        " false alarms a year for the stated 1 and the two-cumulant one, from the same 2,000"
+        " pseudo-windows, 1.79. One-day detection of the"
         " 10 % part-through crack, the hardest state, by pre-filter cut-off: "
         + ", ".join(f"{cut}: P = {p:.2f}" for cut, p in p1.items())
         + ".",
@@ -291,9 +302,17 @@ def discussion(result: StudyResult) -> str:
         f" {_fa(_h(result, across, 'score_T', chosen, 1))}. The per-cell linear regression on temperature"
         " (`app/analysis/temperature.py`) extrapolates a line fitted over the baseline's temperatures, and the"
         " DAF is not linear in temperature over ~15 °C: temperature moves f1 and so slides the DAF-velocity"
-        " pattern along the speed axis (and changes the deck-to-truck frequency ratios, which a rescaling"
-        " of the speed alone does not undo), and a 15 °C shift (-2.3 % in f1) changes the DAFs by more than"
-        " the 10 % part-through crack does (-0.7 % in f1). With a baseline that spans the window's"
+        " pattern along the speed axis, and a 15 °C shift (-2.3 % in f1) changes the DAFs by more than"
+        " the 10 % part-through crack does (-0.7 % in f1). Undoing the slide by binning on the speed"
+        " parameter, an effective speed v·f1_ref/f1(T) with f1(T) from the baseline's f1-temperature slope"
+        " (or from each passage's own f1), does not calibrate either: measured outside this run (the"
+        " study's code on a pool of 1,400 crossings), it lowered the mean healthy one-day score across"
+        " seasons by about a quarter plain and a fifth with the per-cell regression, and every window"
+        " still alarmed. `bench/study_speed_parameter.py` shows why: the same trucks at the same speed"
+        " parameter 10 °C warmer or colder change the gauges' DAFs by about as much as the 10 %"
+        " part-through crack does (noise-free, 60 trucks: mean change per gauge 1.5-1.6e-3 against 1.0e-3"
+        " for the crack, rms 2.3e-3 against 2.1e-3), since the trucks' suspension and tyre frequencies,"
+        " and the static estimate's span, do not follow the deck's f1. With a baseline that spans the window's"
         " temperatures (half spring, half summer) the compensated score gives"
         f" {_fa(_h(result, span, 'score_T', chosen, 1))} against {_fa(_h(result, span, 'score', chosen, 1))}"
         " uncompensated: much better, still not calibrated. **So the issue's target of a calibrated score"
@@ -328,7 +347,9 @@ def discussion(result: StudyResult) -> str:
         " drawn from that baseline and so average over baselines rather than condition on this one. The"
         " offset's share of a cell's variance is n_w / (n_w + n_b): 3 % for a day against 30 days, 19 % for"
         " a week. A baseline several times longer than the window, or a calibration on healthy windows held"
-        " out after the baseline, would address it.",
+        " out after the baseline, would address it. The same shared baseline makes even the one-day rate"
+        " a property of the baseline: in the separate checks above, single 30-day baselines drawn from one"
+        " traffic gave one-day rates from 0.2 to 2.3 a year (10,000 windows each), averaging 1.1.",
         "- Does not: a baseline from another season (temperature effects larger than the crack); unflagged"
         " side-by-side trucks; any change of the traffic mix inside a class (a new fleet of trailers, a speed"
         " limit) looks like damage to a statistic this sensitive, by construction.",
