@@ -15,8 +15,12 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(VENV)/bin/shm demo
 
+# Two processes (pytest-xdist), one test file at a time each: a file's module fixtures (a plate
+# model, a browser) are built once, and every test has its own database already, so files do
+# not share state. PYTEST_WORKERS=0 runs everything in this process.
+PYTEST_WORKERS ?= 2
 test: $(STAMP)
-	$(VENV)/bin/python -m pytest $(PYTEST_ARGS)
+	$(VENV)/bin/python -m pytest -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder $(PYTEST_ARGS)
 
 # Lint and format (ruff), types (mypy on app/ and simulator/), layer contracts (import-linter).
 check: $(STAMP)

@@ -25,6 +25,28 @@ POSTGRES_ADMIN_URL = os.environ.get(
 )
 ON_CI = bool(os.environ.get("CI"))
 
+#: Files that run longest (minutes of wall time, much of it waiting on a clock), started first so
+#: that, on two processes (``make test``: pytest-xdist, one file at a time), the other process
+#: works through the rest meanwhile instead of one of them being left to finish last.
+LONGEST_FILES = (
+    "tests/demo/test_demo_console.py",
+    "tests/scale/test_scale_out.py",
+    "tests/api/test_under_load.py",
+)
+
+
+def _file_rank(path: str, slow_files: set[str]) -> int:
+    if path in LONGEST_FILES:
+        return LONGEST_FILES.index(path)
+    return len(LONGEST_FILES) + (0 if path in slow_files else 1)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Longest files first, then files with a ``slow`` test, then the rest; each file whole and
+    in its own order (a stable sort of whole files), so module fixtures are built once."""
+    slow_files = {item.location[0] for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: _file_rank(item.location[0], slow_files))
+
 
 def _postgres_reachable() -> str | None:
     try:

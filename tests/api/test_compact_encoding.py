@@ -169,7 +169,9 @@ def test_limit_applies_after_decompression(make_client: ClientFactory, database_
     ("content", "coding", "status"),
     [
         (b"\x1f\x8b\x08\x00garbage", "gzip", 400),
-        (gzip.compress(b'{"passage_id": "x"}' * 100)[:-12], "gzip", 400),  # truncated
+        # Truncated; mtime=0 so that the bytes (and the test's id) are the same in every
+        # process, which pytest-xdist requires of the collection.
+        (gzip.compress(b'{"passage_id": "x"}' * 100, mtime=0)[:-12], "gzip", 400),
         (b"{}", "br", 415),
     ],
 )
