@@ -8,11 +8,13 @@ unreachable server fails them instead of skipping.
 
 from __future__ import annotations
 
+import copy
 import os
 import shutil
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from sqlalchemy import create_engine, text
@@ -100,11 +102,24 @@ def sqlite_url(sqlite_template: Path, tmp_path: Path) -> str:
 
 
 @pytest.fixture
-def postgres_url(postgres_template: str) -> Iterator[str]:
-    name = f"shm_test_{uuid.uuid4().hex[:12]}"
-    _admin_execute(f'CREATE DATABASE "{name}" TEMPLATE "{postgres_template}"')
-    yield _database_url(name)
-    _admin_execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+def postgres_url_factory() -> Iterator[Callable[[str], str]]:
+    """Databases copied from a template database, each dropped at the test's teardown."""
+    names: list[str] = []
+
+    def create(template: str) -> str:
+        name = f"shm_test_{uuid.uuid4().hex[:12]}"
+        _admin_execute(f'CREATE DATABASE "{name}" TEMPLATE "{template}"')
+        names.append(name)
+        return _database_url(name)
+
+    yield create
+    for name in names:
+        _admin_execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+@pytest.fixture
+def postgres_url(postgres_template: str, postgres_url_factory: Callable[[str], str]) -> str:
+    return postgres_url_factory(postgres_template)
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])
@@ -113,3 +128,64 @@ def database_url(request: pytest.FixtureRequest) -> str:
     if request.param == "postgresql":
         return request.getfixturevalue("postgres_url")
     return request.getfixturevalue("sqlite_url")
+
+
+class Snapshots:
+    """Databases loaded once per session and backend, copied for each test that asks.
+
+    A loader that posts and processes hundreds of passages takes seconds; the tests that start
+    from its result may still write (a baseline, an alert rule), so each one gets its own copy
+    of the loaded database (a file copy on SQLite, ``CREATE DATABASE ... TEMPLATE`` on
+    PostgreSQL, as for the migrated template) and of the loader's result: no test sees another's
+    writes. ``load(database_url)`` must leave no connection open (an app's lifespan disposes
+    its engine), since PostgreSQL copies only a database nobody is connected to.
+    """
+
+    def __init__(self, request: pytest.FixtureRequest, directory: Path) -> None:
+        self._request = request
+        self._directory = directory
+        self._loaded: dict[tuple[str, str], tuple[str, Any]] = {}
+        self._postgres_names: list[str] = []
+
+    def copy(
+        self, request: pytest.FixtureRequest, like: str, key: str, load: Callable[[str], Any]
+    ) -> tuple[str, Any]:
+        """A fresh copy of the ``key`` database, on the backend of the URL ``like``, for the test
+        of ``request``: its URL and the loader's result."""
+        backend = make_url(like).get_backend_name()
+        if (backend, key) not in self._loaded:
+            self._loaded[(backend, key)] = self._load(backend, key, load)
+        source, result = self._loaded[(backend, key)]
+        if backend == "postgresql":
+            url: str = request.getfixturevalue("postgres_url_factory")(source)
+        else:
+            path = request.getfixturevalue("tmp_path") / f"{key}.sqlite3"
+            shutil.copyfile(source, path)
+            url = f"sqlite:///{path}"
+        return url, copy.deepcopy(result)
+
+    def _load(self, backend: str, key: str, load: Callable[[str], Any]) -> tuple[str, Any]:
+        if backend == "postgresql":
+            template: str = self._request.getfixturevalue("postgres_template")
+            name = f"shm_snapshot_{key}_{uuid.uuid4().hex[:8]}"
+            _admin_execute(f'CREATE DATABASE "{name}" TEMPLATE "{template}"')
+            self._postgres_names.append(name)
+            return name, load(_database_url(name))
+        path = self._directory / f"{key}.sqlite3"
+        shutil.copyfile(self._request.getfixturevalue("sqlite_template"), path)
+        result = load(f"sqlite:///{path}")
+        assert not Path(f"{path}-wal").exists(), "the loader left a connection open"
+        return str(path), result
+
+    def drop(self) -> None:
+        for name in self._postgres_names:
+            _admin_execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+@pytest.fixture(scope="session")
+def snapshots(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[Snapshots]:
+    store = Snapshots(request, tmp_path_factory.mktemp("snapshots"))
+    yield store
+    store.drop()

@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from app.config import Settings
 from app.db.models import Bridge
+from app.main import create_app
 from app.worker.loop import Worker
 from tests.factories import T0
 from tests.scratch import di_from_scratch
-from tests.synthetic import iso_z, passage_body
+from tests.synthetic import bridge_body, iso_z, passage_body
 
 DAY = timedelta(days=1)
 
@@ -53,14 +55,20 @@ def drain(client: TestClient) -> int:
     return Worker(app.state.session_factory, app.state.settings).drain()
 
 
-@pytest.fixture
-def loaded(client: TestClient, bridge: dict) -> dict:
-    """3 healthy days (baseline), 1 more healthy day, 1 damaged day: 240 passages."""
-    bridge_id = bridge["id"]
-    post_fleet(client, bridge_id, 120, T0, 3 * DAY, prefix="healthy", seed=1)
-    post_fleet(client, bridge_id, 60, T0 + 3 * DAY, DAY, prefix="later", seed=2)
-    post_fleet(client, bridge_id, 60, T0 + 4 * DAY, DAY, prefix="damaged", seed=3, damage=0.5)
-    assert drain(client) == 240
+def load_damage_days(database_url: str) -> dict:
+    """3 healthy days (baseline), 1 more healthy day, 1 damaged day: 240 passages, processed.
+
+    The ``loaded`` fixture's data (tests/api/conftest.py), loaded once per backend and copied
+    for each test."""
+    with TestClient(create_app(Settings(database_url=database_url))) as client:
+        response = client.post("/v1/bridges", json=bridge_body())
+        assert response.status_code == 201, response.text
+        bridge: dict = response.json()
+        bridge_id = bridge["id"]
+        post_fleet(client, bridge_id, 120, T0, 3 * DAY, prefix="healthy", seed=1)
+        post_fleet(client, bridge_id, 60, T0 + 3 * DAY, DAY, prefix="later", seed=2)
+        post_fleet(client, bridge_id, 60, T0 + 4 * DAY, DAY, prefix="damaged", seed=3, damage=0.5)
+        assert drain(client) == 240
     return bridge
 
 

@@ -11,14 +11,13 @@ from fastapi.testclient import TestClient
 
 from app.analysis.damage_score import false_alarm_probability, score_threshold
 from app.api.schemas.damage import DamageIndexPage
-from tests.api.test_damage_api import loaded  # noqa: F401  (fixture)
 from tests.factories import T0
 from tests.synthetic import iso_z
 
 DAY = timedelta(days=1)
 
 
-def test_baseline_shows_its_calibration_and_windows_their_score(client: TestClient, loaded: dict) -> None:  # noqa: F811
+def test_baseline_shows_its_calibration_and_windows_their_score(client: TestClient, loaded: dict) -> None:
     bridge_id = loaded["id"]
     before = client.get(f"/v1/bridges/{bridge_id}/damage-index").json()
     assert before["damage_score_threshold"] is None
@@ -61,7 +60,7 @@ def test_baseline_shows_its_calibration_and_windows_their_score(client: TestClie
     assert float(rows[4]["damage_score_threshold"]) == pytest.approx(threshold)
 
 
-def test_damage_index_json_is_exactly_the_schemas_encoding(client: TestClient, loaded: dict) -> None:  # noqa: F811
+def test_damage_index_json_is_exactly_the_schemas_encoding(client: TestClient, loaded: dict) -> None:
     # The route encodes the service's views directly instead of through the response model:
     # the document must be what the schema itself would give, field for field, format for format.
     bridge_id = loaded["id"]
