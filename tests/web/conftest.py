@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from datetime import datetime, timedelta
 
 import numpy as np
@@ -17,6 +17,7 @@ from app.db.engine import unit_of_work
 from app.db.models import Passage
 from app.main import create_app
 from app.worker.loop import Worker
+from tests.conftest import Snapshots
 from tests.factories import T0
 from tests.synthetic import bridge_body, iso_z, passage_body
 
@@ -133,17 +134,47 @@ def load_story(client: TestClient, *, alerts: bool = False) -> dict:
     return bridge
 
 
+def _loader(alerts: bool) -> Callable[[str], dict]:
+    def load(database_url: str) -> dict:
+        with TestClient(
+            create_app(Settings(database_url=database_url)), raise_server_exceptions=True
+        ) as client:
+            return load_story(client, alerts=alerts)
+
+    return load
+
+
+#: The stories a test may ask for by fixture name: whether each has the alert rules and events.
+STORIES = {"story": False, "alert_story": True}
+
+
 @pytest.fixture
-def web_client(database_url: str) -> Iterator[TestClient]:
+def story_copy(request: pytest.FixtureRequest, database_url: str, snapshots: Snapshots) -> tuple[str, dict]:
+    """This test's own copy of the database of the story it asks for (loaded once per session and
+    backend): its URL and the bridge."""
+    (name,) = [name for name in STORIES if name in request.fixturenames]
+    return snapshots.copy(request, database_url, f"web_{name}", _loader(STORIES[name]))
+
+
+@pytest.fixture
+def web_client(request: pytest.FixtureRequest, database_url: str) -> Iterator[TestClient]:
+    """The dashboard on a fresh migrated database, or for a test that asks for ``story`` or
+    ``alert_story``, on its copy of that story's database (the data :func:`load_story` would
+    otherwise post and process for the test itself)."""
+    if any(name in request.fixturenames for name in STORIES):
+        database_url = request.getfixturevalue("story_copy")[0]
     with TestClient(create_app(Settings(database_url=database_url)), raise_server_exceptions=True) as client:
         yield client
 
 
 @pytest.fixture
-def story(web_client: TestClient) -> dict:
-    return load_story(web_client)
+def story(web_client: TestClient, story_copy: tuple[str, dict]) -> dict:
+    """:func:`load_story`'s bridge; ``web_client`` is on this test's copy of its database."""
+    return story_copy[1]
 
 
 @pytest.fixture
-def alert_story(web_client: TestClient) -> dict:
-    return load_story(web_client, alerts=True)
+def alert_story(web_client: TestClient, story_copy: tuple[str, dict]) -> dict:
+    """:func:`load_story`'s bridge with the alert rules and events; ``web_client`` is on this
+    test's copy of its database."""
+    return story_copy[1]
