@@ -44,7 +44,11 @@ def set_sample(code: str, value: object) -> Callable[[dict], dict]:
     return edit_trace(code, lambda s: s[:5] + [value] + s[6:])
 
 
-FUTURE = (datetime.now(UTC) + timedelta(minutes=10)).isoformat()
+def in_the_future(body: dict) -> dict:
+    """Ten minutes ahead of the moment the body is sent (twice the 300 s the service allows); a
+    time taken at import was past once the test ran more than 5 minutes after collection."""
+    return body | {"measured_at": (datetime.now(UTC) + timedelta(minutes=10)).isoformat()}
+
 
 # (case, edit of a good body, expected status, a location part that must be named)
 JSON_CASES: list[tuple[str, Callable[[dict], dict], int, str | int]] = [
@@ -90,7 +94,7 @@ JSON_CASES: list[tuple[str, Callable[[dict], dict], int, str | int]] = [
     ("lane as string", edit(lane="1"), 422, "lane"),
     ("lane fractional", edit(lane=1.5), 422, "lane"),
     ("multiple_presence as string", edit(multiple_presence="true"), 422, "multiple_presence"),
-    ("measured_at in the future", edit(measured_at=FUTURE), 422, "measured_at"),
+    ("measured_at in the future", in_the_future, 422, "measured_at"),
     ("measured_at without zone", edit(measured_at="2026-12-01T08:15:02.120"), 422, "measured_at"),
     ("measured_at not a time", edit(measured_at="yesterday"), 422, "measured_at"),
     ("measured_at as number", edit(measured_at=1764576902), 422, "measured_at"),
