@@ -1,13 +1,15 @@
 """Against a real ``shm serve`` process: concurrency, connection timeouts, uvicorn's own errors.
 
 Each test starts the service as an operator does (``python -m app.cli serve``, with its
-embedded worker) on loopback, on SQLite and PostgreSQL, and bounds every wait.
+embedded worker) on loopback, on SQLite and PostgreSQL, and bounds every wait; the malformed
+requests share one service between them.
 """
 
 from __future__ import annotations
 
 import asyncio
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -101,6 +103,7 @@ async def _mixed_requests(base_url: str, bridge_id: int, n_requests: int) -> lis
 
 
 @pytest.mark.slow
+@pytest.mark.alone  # beside another test's processes, fewer than 50 of the 200 were served
 def test_200_concurrent_mixed_requests_are_all_answered_within_10_s(
     database_url: str, tmp_path: Path
 ) -> None:
@@ -179,6 +182,16 @@ def test_idle_half_sent_and_slow_connections_are_closed(database_url: str, tmp_p
         assert httpx.get(base_url + "/healthz", timeout=5).status_code == 200
 
 
+@pytest.fixture(scope="module")
+def parse_server(sqlite_template: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[int]:
+    """One ``shm serve`` for the malformed requests (each on its own connection, none stored):
+    its port. Starting one per request took seconds each."""
+    directory = tmp_path_factory.mktemp("parse")
+    shutil.copyfile(sqlite_template, directory / "shm.sqlite3")
+    with shm_serve(f"sqlite:///{directory / 'shm.sqlite3'}", directory) as (_base_url, port, _pid):
+        yield port
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "head",
@@ -188,13 +201,8 @@ def test_idle_half_sent_and_slow_connections_are_closed(database_url: str, tmp_p
         b"NOT A REQUEST\r\n\r\n",
     ],
 )
-def test_a_request_uvicorn_cannot_parse_gets_a_problem_document(
-    sqlite_url: str, tmp_path: Path, head: bytes
-) -> None:
-    with (
-        shm_serve(sqlite_url, tmp_path) as (_base_url, port, _pid),
-        socket.create_connection(("127.0.0.1", port)) as sock,
-    ):
+def test_a_request_uvicorn_cannot_parse_gets_a_problem_document(parse_server: int, head: bytes) -> None:
+    with socket.create_connection(("127.0.0.1", parse_server)) as sock:
         sock.sendall(head)
         reply = _read_response(sock, 5.0)
     status_line, _, rest = reply.partition(b"\r\n")
