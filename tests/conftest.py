@@ -9,10 +9,13 @@ unreachable server fails them instead of skipping.
 from __future__ import annotations
 
 import copy
+import fcntl
 import os
 import shutil
+import tempfile
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +51,31 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     in its own order (a stable sort of whole files), so module fixtures are built once."""
     slow_files = {item.location[0] for item in items if item.get_closest_marker("slow")}
     items.sort(key=lambda item: _file_rank(item.location[0], slow_files))
+
+
+@contextmanager
+def _alone_or_beside_others(item: pytest.Item) -> Iterator[None]:
+    """On several processes (pytest-xdist), a test marked ``alone`` holds an exclusive lock shared
+    by the run's processes and every other test a shared one: the tests that measure throughput
+    run with no other test beside them, as they do in one process."""
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    if run is None:
+        yield
+        return
+    with open(Path(tempfile.gettempdir()) / f"shm-tests-{run}.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX if item.get_closest_marker("alone") else fcntl.LOCK_SH)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(
+    item: pytest.Item, nextitem: pytest.Item | None
+) -> Generator[None, object, object]:
+    with _alone_or_beside_others(item):
+        return (yield)
 
 
 def _postgres_reachable() -> str | None:
