@@ -29,8 +29,12 @@ def test_demo_story_on_the_console(tmp_path: Path) -> None:
     port = _free_port()
     env = {k: v for k, v in os.environ.items() if k != "SHM_LOG_JSON"}
     env["SHM_DATABASE_URL"] = f"sqlite:///{tmp_path / 'demo.sqlite3'}"
+    # 6 passages/s, 1.5 times the demo's default: 240 for the baseline in 40 s, 360 in each
+    # window. The story's length is set by the clock (60 s windows: a whole healthy one after
+    # the baseline, then a cracked one), not by the rate; 40/s was more than the feed's
+    # simulation keeps up with, so the feed ran flat out, a core for minutes, beside the suite.
     done = subprocess.run(
-        [sys.executable, "-m", "app.cli", "demo", "--port", str(port), "--rate", "40", "--max-windows", "1"],
+        [sys.executable, "-m", "app.cli", "demo", "--port", str(port), "--rate", "6", "--max-windows", "1"],
         cwd=tmp_path,
         env=env,
         capture_output=True,
