@@ -36,21 +36,26 @@ ON_CI = bool(os.environ.get("CI"))
 LONGEST_FILES = (
     "tests/demo/test_demo_console.py",
     "tests/scale/test_scale_out.py",
-    "tests/api/test_under_load.py",
 )
 
 
-def _file_rank(path: str, slow_files: set[str]) -> int:
+def _file_rank(path: str, slow_files: set[str], alone_files: set[str]) -> int:
     if path in LONGEST_FILES:
         return LONGEST_FILES.index(path)
+    if path in alone_files:
+        # Last: a test that must run alone waits for the other process's current test, and
+        # early on that is the demo, minutes long.
+        return len(LONGEST_FILES) + 2
     return len(LONGEST_FILES) + (0 if path in slow_files else 1)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Longest files first, then files with a ``slow`` test, then the rest; each file whole and
-    in its own order (a stable sort of whole files), so module fixtures are built once."""
+    """Longest files first, then files with a ``slow`` test, then the rest, and files with a test
+    that runs ``alone`` last; each file whole and in its own order (a stable sort of whole
+    files), so module fixtures are built once."""
     slow_files = {item.location[0] for item in items if item.get_closest_marker("slow")}
-    items.sort(key=lambda item: _file_rank(item.location[0], slow_files))
+    alone_files = {item.location[0] for item in items if item.get_closest_marker("alone")}
+    items.sort(key=lambda item: _file_rank(item.location[0], slow_files, alone_files))
 
 
 @contextmanager
