@@ -14,6 +14,7 @@ import os
 import shutil
 import tempfile
 import uuid
+from collections import Counter
 from collections.abc import Callable, Generator, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -49,10 +50,27 @@ def _file_rank(path: str, slow_files: set[str], alone_files: set[str]) -> int:
     return len(LONGEST_FILES) + (0 if path in slow_files else 1)
 
 
+def _unique_node_ids(items: list[pytest.Item]) -> None:
+    """Give schemathesis's items (one per operation, ``test_x[GET /path]``) node ids of their own
+    names: they all carry the test function's id, and pytest-xdist finds a test by its id, so
+    on two processes it ran the first operation only and reported 1 test for 37."""
+    counts = Counter(item.nodeid for item in items)
+    for item in items:
+        if counts[item.nodeid] > 1 and item.parent is not None:
+            nodeid = f"{item.parent.nodeid}::{item.name}"
+            if hasattr(item, "_id"):  # pytest 9: a structured NodeId
+                item._id = type(item._id).parse(nodeid)
+            else:
+                item._nodeid = nodeid
+    duplicates = [nodeid for nodeid, n in Counter(item.nodeid for item in items).items() if n > 1]
+    assert not duplicates, f"tests sharing a node id would be run once on several processes: {duplicates}"
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Longest files first, then files with a ``slow`` test, then the rest, and files with a test
     that runs ``alone`` last; each file whole and in its own order (a stable sort of whole
     files), so module fixtures are built once."""
+    _unique_node_ids(items)
     slow_files = {item.location[0] for item in items if item.get_closest_marker("slow")}
     alone_files = {item.location[0] for item in items if item.get_closest_marker("alone")}
     items.sort(key=lambda item: _file_rank(item.location[0], slow_files, alone_files))
