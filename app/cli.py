@@ -10,7 +10,6 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 
-from app.allocator import keep_freed_memory
 from app.config import Settings, get_settings
 from app.logs import configure_logging
 
@@ -380,7 +379,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    keep_freed_memory()
     settings = get_settings()
     configure_logging(settings.log_level, settings.log_json, settings.log_file)
     try:

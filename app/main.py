@@ -15,7 +15,6 @@ from typing import Any, cast
 import anyio.to_thread
 from fastapi import Depends, FastAPI
 
-from app.allocator import keep_freed_memory
 from app.api.access import AccessControl, AuditMiddleware, authorize, check_every_route_declared
 from app.api.body_limit import BodyLimitMiddleware
 from app.api.concurrency import ConcurrencyLimiter, ConcurrencyLimitMiddleware
@@ -50,7 +49,6 @@ def run_embedded_worker(settings: Settings, stop: Any, parent_pid: int) -> None:
     from app.logs import configure_logging
     from app.worker.loop import Worker
 
-    keep_freed_memory()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, lambda _signum, _frame: stop.set())
     configure_logging(settings.log_level, settings.log_json, settings.log_file)
@@ -94,7 +92,6 @@ def lower_own_priority(increment: int) -> int:
 
 def create_app(settings: Settings | None = None, *, run_worker: bool = False) -> FastAPI:
     """The API; with ``run_worker`` a worker process runs beside it (the embedded setup)."""
-    keep_freed_memory()
     settings = settings or get_settings()
     limit = concurrency_limit(settings, embedded_worker=run_worker)
 

@@ -25,6 +25,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+# One BLAS thread, as the service's processes run (app/__init__.py sets it; numpy reads it when
+# it loads its BLAS, so before numpy is imported).
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
 import httpx
 import numpy as np
 from pg_scratch import create_database, drop_database

@@ -45,6 +45,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+# One BLAS thread, as the service's processes run (app/__init__.py sets it; numpy reads it when
+# it loads its BLAS, so before numpy is imported).
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
 import httpx
 import numpy as np
 import orjson
@@ -52,7 +57,6 @@ from pg_scratch import create_database, drop_database
 from pydantic import BaseModel, ConfigDict
 from sqlalchemy import text
 
-from app.allocator import keep_freed_memory
 from app.api.passages import _ingest_and_commit
 from app.api.schemas.bridges import BridgeCreate
 from app.api.schemas.common import validate_object
@@ -397,7 +401,6 @@ def floor_cpu_ms(database_url: str, n: int, label: str, encoding: str = "json") 
 
 
 def main() -> None:
-    keep_freed_memory()  # the floor runs here, in place of the server process, which sets it
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--passages", type=int, default=600)
     parser.add_argument("--concurrency", type=int, default=4)

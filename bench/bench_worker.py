@@ -36,11 +36,15 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+# One BLAS thread, as the service's processes run (app/__init__.py sets it; numpy reads it when
+# it loads its BLAS, so before numpy is imported).
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
 import numpy as np
 from pg_scratch import create_database, drop_database
 from sqlalchemy import Engine, text
 
-from app.allocator import keep_freed_memory
 from app.analysis.passage import analyse_passage
 from app.config import Settings
 from app.db.engine import build_engine, session_factory, unit_of_work
@@ -214,7 +218,6 @@ def run_in_process(engine: Engine, admin: Engine, database: str, url: str, n: in
 
 
 def _worker_process(url: str, go, results) -> None:  # type: ignore[no-untyped-def]
-    keep_freed_memory()  # as `shm worker` does
     engine = build_engine(url)
     factory = session_factory(engine)
     worker = Worker(factory, Settings(database_url=url, worker_batch_size=BATCH, worker_max_batch_size=BATCH))
@@ -399,7 +402,6 @@ def raw_write_floor(engine: Engine, admin: Engine, database: str, bridge_id: int
 
 
 def main() -> None:
-    keep_freed_memory()  # this process stands for `shm worker`, which sets it
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--passages", type=int, default=1000)
     parser.add_argument("--stored", type=int, default=50_000, help="stored passages for the growth check")
