@@ -61,7 +61,7 @@ class _BodyClock:
         if self.deadline is None:
             self.deadline = asyncio.get_running_loop().time() + self.timeout_s
         # One timer handle per chunk; ``asyncio.wait_for`` would wrap each chunk's read in a
-        # task of its own (a 400 KB passage arrives in about six chunks).
+        # task of its own (a 400 KB passage arrives in several chunks).
         try:
             async with asyncio.timeout_at(self.deadline):
                 message = await self._receive()

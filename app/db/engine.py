@@ -82,8 +82,8 @@ def build_engine(
     # No pre-ping: it costs a round trip on every checkout (a tenth of an ingestion's
     # CPU). A connection the server dropped fails once, SQLAlchemy then invalidates the
     # pool, and the client gets a 503 to retry; recycling keeps idle ones from going stale.
-    # orjson parses the JSON columns (two per window row; a page is a year of rows) faster than
-    # json, and writes them (three per ingested passage) in a tenth of json.dumps' time.
+    # orjson parses the JSON columns (two per window row; a page is a year of rows) and writes
+    # them (three per ingested passage) faster than the json module.
     return create_engine(
         url, pool_recycle=1800, json_serializer=json_text, json_deserializer=orjson.loads, **pool
     )
@@ -92,8 +92,9 @@ def build_engine(
 def json_text(value: object) -> str:
     """A JSON column's text: orjson's, or the standard library's for what orjson refuses.
 
-    orjson writes ``NaN`` as ``null`` where ``json.dumps`` writes the invalid ``NaN``; both
-    databases would refuse or mangle that anyway, so no stored value changes meaning.
+    One difference: orjson writes a ``NaN`` float as ``null``, where ``json.dumps`` writes the
+    token ``NaN``, which is not JSON (PostgreSQL refuses it, and orjson could not read it back
+    from SQLite). The service stores no NaN in a JSON column; missing values are None already.
     """
     try:
         return orjson.dumps(value, option=orjson.OPT_NON_STR_KEYS | orjson.OPT_SERIALIZE_NUMPY).decode()

@@ -186,7 +186,7 @@ def _numbers_as_array(series: Any, text: bytes | memoryview) -> Any:
     """`series` (orjson's parse of `text`) as a float64 array if it is a flat list of numbers.
 
     A C-level scan of the raw bytes (``bytes.translate``) proves there are no booleans, nulls
-    or strings, so the per-element type check (``set(map(type, ...))``, about as costly as the
+    or strings, so the per-element type check (``set(map(type, ...))``, nearly as costly as the
     parse itself) is needed only for arrays spelt with other bytes; a nested list then fails
     the conversion. Anything not a flat list of numbers is left for the validation to name.
     """

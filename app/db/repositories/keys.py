@@ -49,8 +49,8 @@ def add_audit_events(
 ) -> None:
     """Store write actions, each ``(key id, key prefix, action, target, status, at)``.
 
-    One Core multi-row INSERT: the API audits every write request, ingestion included, so
-    building an ORM object per event and flushing it (~0.1 ms each) would tax every passage.
+    One Core multi-row INSERT: the API audits every write request, ingestion included, and an
+    ORM object per event, flushed one by one, taxed every passage.
     """
     if not events:
         return
