@@ -7,8 +7,8 @@ its parallel work as processes, one a core (API replicas, ``shm worker`` process
 pool of its own in each of them spins threads on the cores the other processes need, and its
 products here are small (15 x 15 Gram matrices, 100-sample fits). Measured by
 ``bench/bench_f1.py``: the worker's analysis of a stored passage took 1.9 ms with the default
-pool against 1.2 ms with one thread, on this 2-core machine at load 4-6. The Dockerfile sets the
-same.
+pool against 1.2 ms with one thread on a 2-core machine at load 4-6, and 1.49 against 1.25 ms
+of the timed thread's CPU at load 0.7. The Dockerfile sets the same.
 """
 
 import os as _os
