@@ -59,20 +59,57 @@ def make_passage(
 ) -> Passage:
     """A queued passage and its trace row (in ``trace_encoding``, default as ingestion writes)."""
     record = synthetic.synthetic_passage(speed_m_s, **synthetic_options)  # type: ignore[arg-type]
-    strain = record.total_microstrain.astype("<f4")
+    return add_queued_passage(
+        session,
+        bridge.id,
+        vendor_id,
+        record.total_microstrain,
+        list(record.sensor_codes),
+        measured_at=measured_at,
+        speed_m_s=speed_m_s,
+        axle_weights_kn=list(record.axle_weights_kn),
+        axle_spacings_m=list(record.axle_spacings_m),
+        sampling_rate_hz=record.sampling_rate_hz,
+        multiple_presence=multiple_presence,
+        passage_id=passage_id,
+        trace_encoding=trace_encoding,
+    )
+
+
+def add_queued_passage(
+    session: Session,
+    bridge_id: int,
+    vendor_id: str,
+    strain_microstrain: np.ndarray,
+    sensor_codes: list[str],
+    *,
+    measured_at: datetime,
+    speed_m_s: float,
+    axle_weights_kn: list[float],
+    axle_spacings_m: list[float],
+    sampling_rate_hz: float,
+    temperature_c: float | None = None,
+    multiple_presence: bool = False,
+    passage_id: int | None = None,
+    trace_encoding: str | None = None,
+) -> Passage:
+    """A queued passage row and its trace row for `strain_microstrain` (rows in `sensor_codes`
+    order, stored as float32 in ``trace_encoding``, default as ingestion writes)."""
+    strain = np.asarray(strain_microstrain).astype("<f4")
     passage = Passage(
         id=passage_id,
-        bridge_id=bridge.id,
+        bridge_id=bridge_id,
         vendor_passage_id=vendor_id,
         body_sha256=hashlib.sha256(strain.tobytes()).hexdigest(),
         measured_at=measured_at,
         received_at=datetime.now(UTC),
         speed_m_s=speed_m_s,
-        axle_weights_kn=list(record.axle_weights_kn),
-        axle_spacings_m=list(record.axle_spacings_m),
-        sampling_rate_hz=record.sampling_rate_hz,
+        axle_weights_kn=axle_weights_kn,
+        axle_spacings_m=axle_spacings_m,
+        sampling_rate_hz=sampling_rate_hz,
         n_samples=strain.shape[1],
         missing_sensors=[],
+        temperature_c=temperature_c,
         multiple_presence=multiple_presence,
         status="queued",
         attempts=0,
@@ -82,7 +119,7 @@ def make_passage(
     session.add(
         PassageTrace(
             passage_id=passage.id,
-            sensor_codes=list(record.sensor_codes),
+            sensor_codes=sensor_codes,
             **passages_repo.trace_columns(strain, trace_encoding),
         )
     )

@@ -7,7 +7,6 @@ scratch on the passages each window holds.
 
 from __future__ import annotations
 
-import hashlib
 import math
 from dataclasses import asdict
 from datetime import datetime, timedelta
@@ -20,15 +19,14 @@ from sqlalchemy.orm import Session
 from app.analysis.f1 import REASON_TAIL_TOO_SHORT, aggregate_f1
 from app.config import Settings
 from app.db.engine import unit_of_work
-from app.db.models import Bridge, DamageWindow, Passage, PassageTrace
-from app.db.repositories import passages as passages_repo
+from app.db.models import Bridge, DamageWindow, Passage
 from app.db.repositories.windows import windows_between
 from app.services.views import WindowView, window_view
 from app.worker.loop import Worker
 from app.worker.reprocess import reprocess_bridge
 from simulator import scenario as scen
 from simulator.output import MeasurementNoise, passage_document
-from tests.factories import T0, make_bridge, make_passage, speeds_m_s
+from tests.factories import T0, add_queued_passage, make_bridge, make_passage, speeds_m_s
 from tests.synthetic import PAPER_TRUCK_AXLE_SPACINGS_M, crossing_duration_s
 
 TAIL_S = 2.0
@@ -42,30 +40,19 @@ def settings_for(database_url: str) -> Settings:
 def store_document(session: Session, bridge: Bridge, document: dict, measured_at: datetime) -> Passage:
     """A queued passage from an ingestion document (the simulator's), as ingestion stores it."""
     codes = list(document["strain_microstrain"])
-    strain = np.array([document["strain_microstrain"][c] for c in codes], dtype="<f4")
-    passage = Passage(
-        bridge_id=bridge.id,
-        vendor_passage_id=document["passage_id"],
-        body_sha256=hashlib.sha256(strain.tobytes()).hexdigest(),
+    return add_queued_passage(
+        session,
+        bridge.id,
+        document["passage_id"],
+        np.array([document["strain_microstrain"][c] for c in codes]),
+        codes,
         measured_at=measured_at,
-        received_at=measured_at,
         speed_m_s=document["speed_m_s"],
         axle_weights_kn=document["axle_weights_kn"],
         axle_spacings_m=document["axle_spacings_m"],
         sampling_rate_hz=document["sampling_rate_hz"],
-        n_samples=strain.shape[1],
-        missing_sensors=[],
         temperature_c=document.get("temperature_c"),
-        multiple_presence=False,
-        status="queued",
-        attempts=0,
     )
-    session.add(passage)
-    session.flush()
-    session.add(
-        PassageTrace(passage_id=passage.id, sensor_codes=codes, **passages_repo.trace_columns(strain, None))
-    )
-    return passage
 
 
 @pytest.fixture(scope="module")

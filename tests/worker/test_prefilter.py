@@ -17,7 +17,6 @@ Tolerance: 1e-4 on the DAF (stored traces are quantised at 2**-7 microstrain, un
 
 from __future__ import annotations
 
-import hashlib
 from datetime import UTC, datetime, timedelta
 
 import numpy as np
@@ -29,14 +28,13 @@ from app.analysis.prefilter import butterworth_gain
 from app.analysis.static_estimate import filter_span_samples
 from app.config import Settings
 from app.db.engine import unit_of_work
-from app.db.models import Bridge, DamageWindow, Passage, PassageDaf, PassageTrace, Sensor
-from app.db.repositories import passages as passages_repo
+from app.db.models import Bridge, DamageWindow, Passage, PassageDaf, Sensor
 from app.errors import InvalidInput
 from app.services.baselines import create_baseline
 from app.services.bridges import update_bridge
 from app.worker.loop import Worker
 from app.worker.reprocess import reprocess_bridge
-from tests.factories import T0, make_bridge, make_passage, speeds_m_s
+from tests.factories import T0, add_queued_passage, make_bridge, make_passage, speeds_m_s
 from tests.synthetic import F1_HZ
 
 FS_HZ = 1000.0
@@ -54,31 +52,17 @@ class _Cutoff:
 
 
 def _insert_record(session: Session, bridge: Bridge, vendor_id: str, strain: np.ndarray) -> None:
-    codes = [s.code for s in bridge.sensors]
-    passage = Passage(
-        bridge_id=bridge.id,
-        vendor_passage_id=vendor_id,
-        body_sha256=hashlib.sha256(strain.tobytes()).hexdigest(),
+    add_queued_passage(
+        session,
+        bridge.id,
+        vendor_id,
+        strain,
+        [s.code for s in bridge.sensors],
         measured_at=T0,
-        received_at=datetime.now(UTC),
         speed_m_s=20.0,
         axle_weights_kn=[60.0, 110.0, 80.0, 80.0, 80.0],
         axle_spacings_m=[3.6, 6.1, 1.3, 1.3],
         sampling_rate_hz=FS_HZ,
-        n_samples=strain.shape[1],
-        missing_sensors=[],
-        multiple_presence=False,
-        status="queued",
-        attempts=0,
-    )
-    session.add(passage)
-    session.flush()
-    session.add(
-        PassageTrace(
-            passage_id=passage.id,
-            sensor_codes=codes,
-            **passages_repo.trace_columns(strain.astype("<f4")),
-        )
     )
 
 
