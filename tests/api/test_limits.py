@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import sqlite3
+from collections.abc import Callable
 
 import httpx
 import pytest
@@ -342,8 +343,8 @@ def _plain(value: object) -> object:
     return value
 
 
-@pytest.mark.parametrize("raw", SPLIT_CASES)
-def test_the_split_trace_parser_gives_what_orjson_gives(raw: bytes) -> None:
+def _orjson_and_parser(parse: Callable[[bytes], object], raw: bytes) -> tuple[object, object]:
+    """(orjson's reading of `raw`, `parse`'s as plain Python), each "error" when it refuses."""
     import orjson
 
     from app.errors import ProblemError
@@ -353,9 +354,15 @@ def test_the_split_trace_parser_gives_what_orjson_gives(raw: bytes) -> None:
     except orjson.JSONDecodeError:
         expected = "error"
     try:
-        got: object = _plain(json_body.parse_passage_json(raw))
+        got: object = _plain(parse(raw))
     except ProblemError:
         got = "error"
+    return expected, got
+
+
+@pytest.mark.parametrize("raw", SPLIT_CASES)
+def test_the_split_trace_parser_gives_what_orjson_gives(raw: bytes) -> None:
+    expected, got = _orjson_and_parser(json_body.parse_passage_json, raw)
     assert got == expected
     assert type(got) is type(expected)
 
@@ -449,18 +456,7 @@ BATCH_SPLIT_CASES = [
 
 @pytest.mark.parametrize("raw", BATCH_SPLIT_CASES + SPLIT_CASES)
 def test_the_batch_parser_gives_what_orjson_gives(raw: bytes) -> None:
-    import orjson
-
-    from app.errors import ProblemError
-
-    try:
-        expected: object = orjson.loads(raw)
-    except orjson.JSONDecodeError:
-        expected = "error"
-    try:
-        got: object = _plain(json_body.parse_batch_json(raw))
-    except ProblemError:
-        got = "error"
+    expected, got = _orjson_and_parser(json_body.parse_batch_json, raw)
     assert got == expected
 
 
