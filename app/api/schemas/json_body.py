@@ -185,21 +185,18 @@ _NUMBER_ARRAY_BYTES = b"0123456789.eE+-,[] \t\n\r"
 def _numbers_as_array(series: Any, text: bytes | memoryview) -> Any:
     """`series` (orjson's parse of `text`) as a float64 array if it is a flat list of numbers.
 
-    A C-level scan of the raw bytes (``bytes.translate``) proves there are no booleans, nulls
-    or strings, so the per-element type check (``set(map(type, ...))``, nearly as costly as the
-    parse itself) is needed only for arrays spelt with other bytes; a nested list then fails
-    the conversion. Anything not a flat list of numbers is left for the validation to name.
+    JSON writes numbers with these bytes alone, so a C-level scan of the raw bytes
+    (``bytes.translate``) tells whether the array holds anything else (a boolean, a null, a
+    string, an object) without a per-element type check (``set(map(type, ...))``, nearly as
+    costly as the parse itself); a nested list fails the conversion. Anything not a flat list
+    of numbers is left for the validation to name.
     """
-    if not isinstance(series, list):
+    if not isinstance(series, list) or bytes(text).translate(None, _NUMBER_ARRAY_BYTES):
         return series
-    if not bytes(text).translate(None, _NUMBER_ARRAY_BYTES):
-        try:
-            return np.fromiter(series, dtype=np.float64, count=len(series))
-        except (TypeError, ValueError):
-            return series  # a nested array
-    if set(map(type, series)) <= {float, int}:
-        return np.array(series, dtype=np.float64)
-    return series
+    try:
+        return np.fromiter(series, dtype=np.float64, count=len(series))
+    except (TypeError, ValueError):
+        return series  # a nested array
 
 
 def _parse_with_split_traces(
