@@ -14,10 +14,11 @@ passage of the server process and of the client, beside:
   float32 (``strain_encoding: "f32le-base64"``, run beside the JSON one on the same database),
   400 passages/s at no more than half the JSON path's server CPU per passage;
 * the same server on SQLite (a baseline measured in the same run);
-* the same server on asyncio's selector event loop (``--loop asyncio``), the baseline of
-  uvicorn's default here, uvloop (a dependency since it cut the JSON path's server CPU);
 * the parse step alone, per passage: FastAPI's default body path (``json.loads`` + pydantic on
   Python objects, ``list[float]``) against ours (orjson + strict model + float32 array).
+
+With ``--baseline-rev REV`` it prints only the server CPU per passage of this tree against
+REV's (a temporary git worktree served by this venv), both encodings, in alternating rounds.
 
 Client and server share this machine's cores, so the HTTP figures are a lower bound for the
 server alone. Run: ``.venv/bin/python bench/bench_ingest.py [--passages 600] [--concurrency 4]``
@@ -121,7 +122,7 @@ def build_bodies(n: int, prefix: str, encoding: str = "json") -> list[bytes]:
 class Server:
     """One uvicorn process serving the app against `database_url`; stopped by its own pid."""
 
-    def __init__(self, database_url: str, uvicorn_options: tuple[str, ...] = ()) -> None:
+    def __init__(self, database_url: str, uvicorn_options: tuple[str, ...] = (), tree: Path = ROOT) -> None:
         self.port = free_port()
         env = os.environ | {"SHM_DATABASE_URL": database_url, "SHM_LOG_LEVEL": "WARNING"}
         command = [
@@ -141,7 +142,7 @@ class Server:
         ]
         if os.environ.get("SHM_BENCH_SERVER_SCRIPT"):  # e.g. a profiling wrapper, given the port
             command = [sys.executable, os.environ["SHM_BENCH_SERVER_SCRIPT"], str(self.port)]
-        self.process = subprocess.Popen(command, cwd=ROOT, env=env)
+        self.process = subprocess.Popen(command, cwd=tree, env=env)  # `app` imported from `tree`
         self.base_url = f"http://127.0.0.1:{self.port}"
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline:
@@ -273,8 +274,9 @@ def run_http(
     uvicorn_options: tuple[str, ...] = (),
     client_kind: str = "raw",
     encoding: str = "json",
+    tree: Path = ROOT,
 ) -> dict[str, float]:
-    server = Server(database_url, uvicorn_options)
+    server = Server(database_url, uvicorn_options, tree)
     try:
         bridge = httpx.post(
             server.base_url + "/v1/bridges", json=bridge_body(f"bench {uuid.uuid4().hex[:6]}")
@@ -400,6 +402,64 @@ def floor_cpu_ms(database_url: str, n: int, label: str, encoding: str = "json") 
         engine.dispose()
 
 
+def compare_with_revision(revision: str, n: int, concurrency: int, rounds: int) -> None:
+    """Server CPU per passage of this tree against `revision`'s, alternating, on PostgreSQL.
+
+    `revision` is checked out into a temporary git worktree and served from there (by this
+    venv, so on the same libraries), against a database migrated by its own migrations; each
+    round runs both trees on both encodings, so a change of the machine's load falls on both.
+    """
+    with tempfile.TemporaryDirectory() as tmp:
+        baseline_tree = Path(tmp) / "baseline"
+        subprocess.run(
+            ["git", "worktree", "add", "--detach", "-q", str(baseline_tree), revision], cwd=ROOT, check=True
+        )
+        databases = [
+            create_database("shm_bench_ingest"),
+            create_database("shm_bench_ingest_base", migrate=False),
+        ]
+        try:
+            base_url = databases[1][1]
+            subprocess.run(
+                [
+                    sys.executable,
+                    "-c",
+                    f"from app.db.migrate import upgrade_to_head; upgrade_to_head({base_url!r})",
+                ],
+                cwd=baseline_tree,
+                check=True,
+            )
+            trees = {"this tree": (ROOT, databases[0][1]), revision[:10]: (baseline_tree, base_url)}
+            cpu_ms: dict[tuple[str, str], list[float]] = {}
+            for round_ in range(rounds):
+                for label, (tree, url) in trees.items():
+                    for encoding in ("json", "f32le-base64"):
+                        row = run_http(
+                            f"{label}-{encoding}-{round_}".replace(" ", ""),
+                            url,
+                            n,
+                            concurrency,
+                            encoding=encoding,
+                            tree=tree,
+                        )
+                        cpu_ms.setdefault((label, encoding), []).append(row["server_cpu_ms"])
+        finally:
+            for name, _url in databases:
+                drop_database(name)
+            subprocess.run(
+                ["git", "worktree", "remove", "--force", str(baseline_tree)], cwd=ROOT, check=False
+            )
+    print(f"server CPU ms per passage, {rounds} alternating rounds of {n} passages (median, all runs):")
+    for (label, encoding), values in cpu_ms.items():
+        print(
+            f"  {label:<12}{encoding:<14}{statistics.median(values):>8.2f}   {' '.join(f'{v:.2f}' for v in values)}"
+        )
+    for encoding in ("json", "f32le-base64"):
+        new, old = (statistics.median(cpu_ms[(label, encoding)]) for label in trees)
+        print(f"  {encoding}: this tree / {revision[:10]} {new / old:.2f}x")
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--passages", type=int, default=600)
@@ -411,7 +471,15 @@ def main() -> None:
         default=2,
         help="also measure PostgreSQL with this many API processes (uvicorn --workers; 1: skip)",
     )
+    parser.add_argument(
+        "--baseline-rev",
+        help="only compare this tree's server CPU per passage with this git revision's, alternating",
+    )
+    parser.add_argument("--rounds", type=int, default=3, help="alternating rounds of --baseline-rev")
     args = parser.parse_args()
+    if args.baseline_rev:
+        compare_with_revision(args.baseline_rev, args.passages, args.concurrency, args.rounds)
+        return
 
     print(
         f"ingestion over HTTP: {args.passages} passages of 15 sensors x {N_SAMPLES} samples, "
@@ -441,21 +509,6 @@ def main() -> None:
                     run_http("pg-b64", url, args.passages, args.concurrency, encoding="f32le-base64"),
                 )
             )
-            # The same server on asyncio's own event loop, the baseline uvloop replaced.
-            for encoding, label in (("json", ""), ("f32le-base64", ", f32le-b64")):
-                rows.append(
-                    (
-                        f"PostgreSQL{label}, asyncio",
-                        run_http(
-                            f"pg-{encoding}-asyncio",
-                            url,
-                            args.passages,
-                            args.concurrency,
-                            ("--loop", "asyncio"),
-                            encoding=encoding,
-                        ),
-                    )
-                )
             rows.append(
                 (
                     "PostgreSQL, httpx",

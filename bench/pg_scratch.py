@@ -12,8 +12,9 @@ from app.db.migrate import upgrade_to_head
 ADMIN_URL = os.environ.get("SHM_BENCH_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
 
 
-def create_database(prefix: str = "shm_bench") -> tuple[str, str]:
-    """A fresh migrated database: (name, url). Raises when PostgreSQL does not answer."""
+def create_database(prefix: str = "shm_bench", *, migrate: bool = True) -> tuple[str, str]:
+    """A fresh database, migrated to this tree's head unless told not to: (name, url).
+    Raises when PostgreSQL does not answer."""
     name = f"{prefix}_{uuid.uuid4().hex[:8]}"
     admin = create_engine(ADMIN_URL, isolation_level="AUTOCOMMIT", connect_args={"connect_timeout": 3})
     try:
@@ -22,7 +23,8 @@ def create_database(prefix: str = "shm_bench") -> tuple[str, str]:
     finally:
         admin.dispose()
     url = ADMIN_URL.rsplit("/", 1)[0] + f"/{name}"
-    upgrade_to_head(url)
+    if migrate:
+        upgrade_to_head(url)
     return name, url
 
 
