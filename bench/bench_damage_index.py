@@ -105,6 +105,7 @@ def load_year(factory) -> int:  # type: ignore[no-untyped-def]
                     "n_bins": 0,
                     "n_cells": 0,
                     "updated_at": now,
+                    **f1_and_temperature_sums(rng, n_passages=200),
                 }
             )
             for s in bridge.sensors:
@@ -128,6 +129,20 @@ def load_year(factory) -> int:  # type: ignore[no-untyped-def]
         session.flush()
         refresh_windows(session, bridge, None, now)
         return bridge.id
+
+
+def f1_and_temperature_sums(rng: np.random.Generator, n_passages: int) -> dict[str, float]:
+    """A day's f1 sums (estimates 4.00 +- 0.02 Hz) and temperatures, as the worker stores them."""
+    f1_hz = rng.normal(4.0, 0.02, n_passages)
+    weights_per_hz2 = np.full(n_passages, 1 / 0.02**2)
+    return {
+        "f1_count": n_passages,
+        "f1_sum_weight_per_hz2": float(weights_per_hz2.sum()),
+        "f1_sum_weighted_per_hz": float(weights_per_hz2 @ f1_hz),
+        "f1_sum_weighted_sq": float(weights_per_hz2 @ f1_hz**2),
+        "temperature_count": n_passages,
+        "temperature_sum_c": float(rng.normal(10.0, 3.0, n_passages).sum()),
+    }
 
 
 def free_port() -> int:

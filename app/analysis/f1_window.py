@@ -24,7 +24,7 @@ significant digits, at ``10^5`` five, far more than a standard error needs.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -32,9 +32,10 @@ from numpy.typing import ArrayLike
 __all__ = ["F1Sums", "f1_from_sums", "f1_sums", "mean_from_sums"]
 
 
-@dataclass(frozen=True)
-class F1Sums:
+class F1Sums(NamedTuple):
     """Inverse-variance sums of some f1 estimates (module docstring).
+
+    A named tuple: a page of a year's windows builds one per window.
 
     Attributes
     ----------

@@ -84,8 +84,16 @@ def build_engine(
     # pool, and the client gets a 503 to retry; recycling keeps idle ones from going stale.
     # orjson parses the JSON columns (two per window row; a page is a year of rows) and writes
     # them (three per ingested passage) faster than the json module.
+    # Sessions in UTC: psycopg then hands back timestamps with `datetime.UTC` itself, which
+    # UTCDateTime passes through (a named zone such as 'Etc/UTC' would need converting, value by
+    # value: a year's page of windows holds 730 of them).
     return create_engine(
-        url, pool_recycle=1800, json_serializer=json_text, json_deserializer=orjson.loads, **pool
+        url,
+        pool_recycle=1800,
+        json_serializer=json_text,
+        json_deserializer=orjson.loads,
+        connect_args={"options": "-c TimeZone=UTC"},
+        **pool,
     )
 
 

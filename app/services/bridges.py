@@ -297,8 +297,9 @@ def update_bridge(
     return bridge
 
 
-def require_bridge(session: Session, bridge_id: int) -> Bridge:
-    bridge = repo.get_bridge(session, bridge_id)
+def require_bridge(session: Session, bridge_id: int, *, with_sensors: bool = True) -> Bridge:
+    """The bridge or `NotFound`; ``with_sensors=False`` for a use that reads no sensor."""
+    bridge = repo.get_bridge(session, bridge_id, with_sensors=with_sensors)
     if bridge is None:
         raise NotFound(f"No bridge with id {bridge_id}.")
     return bridge

@@ -114,10 +114,10 @@ class WindowView:
 def window_view(row: StoredWindow, damage_score_threshold: float | None) -> WindowView:
     """A stored window with its f1, standard error and mean temperature derived from its sums."""
     sums = F1Sums(
-        int(row.f1_count or 0),
-        float(row.f1_sum_weight_per_hz2 or 0.0),
-        float(row.f1_sum_weighted_per_hz or 0.0),
-        float(row.f1_sum_weighted_sq or 0.0),
+        row.f1_count or 0,
+        row.f1_sum_weight_per_hz2 or 0.0,
+        row.f1_sum_weighted_per_hz or 0.0,
+        row.f1_sum_weighted_sq or 0.0,
     )
     f1_hz, f1_standard_error_hz = f1_from_sums(sums)
     return WindowView(
@@ -133,9 +133,7 @@ def window_view(row: StoredWindow, damage_score_threshold: float | None) -> Wind
         f1_hz=f1_hz,
         f1_standard_error_hz=f1_standard_error_hz,
         f1_count=sums.count,
-        mean_temperature_c=mean_from_sums(
-            int(row.temperature_count or 0), float(row.temperature_sum_c or 0.0)
-        ),
+        mean_temperature_c=mean_from_sums(row.temperature_count or 0, row.temperature_sum_c or 0.0),
         di_noise_floor_percent=row.di_noise_floor_percent,
         damage_score=row.damage_score,
         damage_score_p_value=row.damage_score_p_value,

@@ -6,7 +6,7 @@ from datetime import datetime
 from typing import Any, cast
 
 from sqlalchemy import CursorResult, and_, func, select, update
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, lazyload
 
 from app.db.models import Bridge, F1Source, Passage, PassageStatus, Sensor
 
@@ -19,8 +19,10 @@ def add_bridge(session: Session, bridge: Bridge, sensors: list[Sensor]) -> Bridg
     return bridge
 
 
-def get_bridge(session: Session, bridge_id: int) -> Bridge | None:
-    return session.get(Bridge, bridge_id)
+def get_bridge(session: Session, bridge_id: int, *, with_sensors: bool = True) -> Bridge | None:
+    """The bridge; without ``with_sensors`` its sensors load only if read (one query fewer)."""
+    options = () if with_sensors else (lazyload(Bridge.sensors),)
+    return session.get(Bridge, bridge_id, options=options)
 
 
 def get_bridge_by_name(session: Session, name: str) -> Bridge | None:

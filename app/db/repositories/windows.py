@@ -15,7 +15,20 @@ from datetime import UTC, datetime, timedelta
 from typing import Any, NamedTuple, cast
 
 import numpy as np
-from sqlalchemy import Integer, Table, bindparam, delete, func, literal_column, null, select, text, update
+import orjson
+from sqlalchemy import (
+    Integer,
+    Table,
+    Text,
+    bindparam,
+    delete,
+    func,
+    literal_column,
+    null,
+    select,
+    text,
+    update,
+)
 from sqlalchemy import cast as sql_cast
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
@@ -576,7 +589,23 @@ class StoredWindow(NamedTuple):
     temperature_sum_c: float | None
 
 
-_STORED_WINDOW_COLUMNS = tuple(cast(Table, DamageWindow.__table__).c[name] for name in StoredWindow._fields)
+_JSON_FIELDS = frozenset({"di_by_group_percent", "damage_score_by_group"})
+# The JSON columns come as text and orjson parses them: through the driver's JSON loader each
+# value cost about five times as much (a year's page holds 730 of them).
+_STORED_WINDOW_COLUMNS = tuple(
+    sql_cast(column, Text) if name in _JSON_FIELDS else column
+    for name in StoredWindow._fields
+    for column in (cast(Table, DamageWindow.__table__).c[name],)
+)
+_JSON_INDEXES = tuple(i for i, name in enumerate(StoredWindow._fields) if name in _JSON_FIELDS)
+
+
+def _stored_window(row: Sequence[Any]) -> StoredWindow:
+    values = list(row)
+    for i in _JSON_INDEXES:
+        if values[i] is not None:
+            values[i] = orjson.loads(values[i])
+    return StoredWindow._make(values)
 
 
 def windows_between(
@@ -601,7 +630,7 @@ def windows_between(
     if end is not None:
         stmt = stmt.where(DamageWindow.window_start < end)
     rows = session.execute(stmt.order_by(DamageWindow.window_start).limit(limit))
-    return [StoredWindow._make(row) for row in rows]
+    return [_stored_window(row) for row in rows]
 
 
 def delete_derived_windows(session: Session, bridge_id: int) -> None:
