@@ -39,7 +39,7 @@ class F1Sums(NamedTuple):
 
     Attributes
     ----------
-    count : int
+    n_estimates : int
         Estimates summed.
     sum_weight_per_hz2 : float
         ``sum 1 / se_i^2``, 1/Hz^2.
@@ -49,7 +49,7 @@ class F1Sums(NamedTuple):
         ``sum f_i^2 / se_i^2``, dimensionless.
     """
 
-    count: int
+    n_estimates: int
     sum_weight_per_hz2: float
     sum_weighted_per_hz: float
     sum_weighted_sq: float
@@ -66,7 +66,7 @@ def f1_sums(values_hz: ArrayLike, standard_errors_hz: ArrayLike) -> F1Sums:
     Examples
     --------
     >>> f1_sums([4.0, np.nan, 4.25], [0.125, 0.125, 0.25])
-    F1Sums(count=2, sum_weight_per_hz2=80.0, sum_weighted_per_hz=324.0, sum_weighted_sq=1313.0)
+    F1Sums(n_estimates=2, sum_weight_per_hz2=80.0, sum_weighted_per_hz=324.0, sum_weighted_sq=1313.0)
     """
     values = np.asarray(values_hz, dtype=np.float64).ravel()
     errors = np.asarray(standard_errors_hz, dtype=np.float64).ravel()
@@ -100,13 +100,13 @@ def f1_from_sums(sums: F1Sums) -> tuple[float | None, float | None]:
     >>> round(f, 9), round(se, 9)
     (4.1, 0.2)
     """
-    if sums.count <= 0 or not sums.sum_weight_per_hz2 > 0:
+    if sums.n_estimates <= 0 or not sums.sum_weight_per_hz2 > 0:
         return None, None
     mean_hz = sums.sum_weighted_per_hz / sums.sum_weight_per_hz2
     standard_error_hz = 1.0 / math.sqrt(sums.sum_weight_per_hz2)
-    if sums.count > 1:
+    if sums.n_estimates > 1:
         chi2 = sums.sum_weighted_sq - sums.sum_weighted_per_hz * mean_hz
-        birge = math.sqrt(max(chi2, 0.0) / (sums.count - 1))
+        birge = math.sqrt(max(chi2, 0.0) / (sums.n_estimates - 1))
         standard_error_hz *= max(1.0, birge)
     return mean_hz, standard_error_hz
 

@@ -171,10 +171,10 @@ def window_f1_sums(results: Sequence[AnalysedPassage]) -> WindowF1Sums:
             [np.nan if r.f1_standard_error_hz is None else r.f1_standard_error_hz for r in rows],
         )
         temperatures = [r.temperature_c for r in rows if r.temperature_c is not None]
-        if not sums.count and not temperatures:
+        if not sums.n_estimates and not temperatures:
             continue
         columns.window_start.append(start)
-        columns.f1_count.append(sums.count)
+        columns.f1_count.append(sums.n_estimates)
         columns.f1_sum_weight_per_hz2.append(sums.sum_weight_per_hz2)
         columns.f1_sum_weighted_per_hz.append(sums.sum_weighted_per_hz)
         columns.f1_sum_weighted_sq.append(sums.sum_weighted_sq)

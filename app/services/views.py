@@ -132,7 +132,7 @@ def window_view(row: StoredWindow, damage_score_threshold: float | None) -> Wind
         baseline_id=row.baseline_id,
         f1_hz=f1_hz,
         f1_standard_error_hz=f1_standard_error_hz,
-        f1_count=sums.count,
+        f1_count=sums.n_estimates,
         mean_temperature_c=mean_from_sums(row.temperature_count or 0, row.temperature_sum_c or 0.0),
         di_noise_floor_percent=row.di_noise_floor_percent,
         damage_score=row.damage_score,
