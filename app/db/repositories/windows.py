@@ -608,6 +608,11 @@ def _stored_window(row: Sequence[Any]) -> StoredWindow:
     return StoredWindow._make(values)
 
 
+_STORED_WINDOW_SELECT_PG = "SELECT " + ", ".join(
+    f"CAST({name} AS text)" if name in _JSON_FIELDS else name for name in StoredWindow._fields
+)
+
+
 def windows_between(
     session: Session,
     bridge_id: int,
@@ -621,7 +626,11 @@ def windows_between(
 
     The columns a view needs, not ORM objects: a page is up to a year of windows, and
     building and tracking an ORM object per row was half the cost of GET damage-index.
+    On PostgreSQL the rows come in the binary protocol straight from the driver: SQLAlchemy's
+    per-value result processing and the text protocol's parsing were half of what was left.
     """
+    if is_postgresql(session):
+        return _windows_between_pg(session, bridge_id, start, end, limit, from_start)
     stmt = select(*_STORED_WINDOW_COLUMNS).where(DamageWindow.bridge_id == bridge_id)
     if start is not None:
         stmt = stmt.where(
@@ -630,6 +639,28 @@ def windows_between(
     if end is not None:
         stmt = stmt.where(DamageWindow.window_start < end)
     rows = session.execute(stmt.order_by(DamageWindow.window_start).limit(limit))
+    return [_stored_window(row) for row in rows]
+
+
+def _windows_between_pg(
+    session: Session,
+    bridge_id: int,
+    start: datetime | None,
+    end: datetime | None,
+    limit: int,
+    from_start: bool,
+) -> list[StoredWindow]:
+    sql = _STORED_WINDOW_SELECT_PG + " FROM damage_windows WHERE bridge_id = %(bridge_id)s"
+    if start is not None:
+        sql += " AND window_start >= %(start)s" if from_start else " AND window_end > %(start)s"
+    if end is not None:
+        sql += " AND window_start < %(end)s"
+    sql += " ORDER BY window_start LIMIT %(limit)s"
+    params = {"bridge_id": bridge_id, "start": start, "end": end, "limit": limit}
+    raw = session.connection().connection.driver_connection
+    with raw.cursor(binary=True) as cursor:  # type: ignore[union-attr]
+        cursor.execute(sql, params)
+        rows = cursor.fetchall()
     return [_stored_window(row) for row in rows]
 
 
