@@ -24,12 +24,13 @@ significant digits, at ``10^5`` five, far more than a standard error needs.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["F1Sums", "f1_from_sums", "f1_sums", "mean_from_sums"]
+__all__ = ["F1Sums", "f1_from_sum_columns", "f1_from_sums", "f1_sums", "mean_from_sums"]
 
 
 class F1Sums(NamedTuple):
@@ -109,6 +110,36 @@ def f1_from_sums(sums: F1Sums) -> tuple[float | None, float | None]:
         birge = math.sqrt(max(chi2, 0.0) / (sums.n_estimates - 1))
         standard_error_hz *= max(1.0, birge)
     return mean_hz, standard_error_hz
+
+
+def f1_from_sum_columns(
+    n_estimates: Sequence[int],
+    sum_weight_per_hz2: Sequence[float],
+    sum_weighted_per_hz: Sequence[float],
+    sum_weighted_sq: Sequence[float],
+) -> tuple[list[float | None], list[float | None]]:
+    """`f1_from_sums` of many windows at once, from the columns of their sums: the same floats.
+
+    One numpy pass instead of a Python call per window (a page holds a year of them); every
+    step is an exactly rounded float64 operation, so each value equals `f1_from_sums`'s.
+
+    >>> f1_from_sum_columns([2, 0, 1], [80.0, 0.0, 64.0], [324.0, 0.0, 256.0], [1313.0, 0.0, 1024.0])
+    ([4.05, None, 4.0], [0.11180339887498948, None, 0.125])
+    """
+    n = np.asarray(n_estimates, dtype=np.int64)
+    w = np.asarray(sum_weight_per_hz2, dtype=np.float64)
+    wf = np.asarray(sum_weighted_per_hz, dtype=np.float64)
+    wf2 = np.asarray(sum_weighted_sq, dtype=np.float64)
+    usable = ((n > 0) & (w > 0)).tolist()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean_hz = wf / w
+        standard_error_hz = 1.0 / np.sqrt(w)
+        birge = np.sqrt(np.maximum(wf2 - wf * mean_hz, 0.0) / (n - 1))
+        # fmax: max(1.0, nan) is 1.0 in Python, as in fmax, where np.maximum gives nan.
+        standard_error_hz = np.where(n > 1, standard_error_hz * np.fmax(1.0, birge), standard_error_hz)
+    means = [m if u else None for m, u in zip(mean_hz.tolist(), usable, strict=True)]
+    errors = [e if u else None for e, u in zip(standard_error_hz.tolist(), usable, strict=True)]
+    return means, errors
 
 
 def mean_from_sums(count: int, total: float) -> float | None:

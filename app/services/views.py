@@ -6,6 +6,7 @@ API's field names, so that a response model reads them directly.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime
 
@@ -16,7 +17,7 @@ from app.alerts.indicators import false_alarm_probability_of, score_threshold_of
 from app.analysis.binning import bin_bounds_m_s
 from app.analysis.damage_index import mean_and_std_from_sums
 from app.analysis.damage_score import MIN_PSEUDO_WINDOWS
-from app.analysis.f1_window import F1Sums, f1_from_sums, mean_from_sums
+from app.analysis.f1_window import f1_from_sum_columns, mean_from_sums
 from app.db.models import Baseline, Bridge
 from app.db.repositories.baselines import baseline_bins, baselines_after, count_bins, get_baseline
 from app.db.repositories.windows import StoredWindow, most_frequent_class, pattern_sums, windows_between
@@ -111,15 +112,13 @@ class WindowView:
     damage_score_by_group: dict[str, float | None]
 
 
-def window_view(row: StoredWindow, damage_score_threshold: float | None) -> WindowView:
-    """A stored window with its f1, standard error and mean temperature derived from its sums."""
-    sums = F1Sums(
-        row.f1_count or 0,
-        row.f1_sum_weight_per_hz2 or 0.0,
-        row.f1_sum_weighted_per_hz or 0.0,
-        row.f1_sum_weighted_sq or 0.0,
-    )
-    f1_hz, f1_standard_error_hz = f1_from_sums(sums)
+def window_view(
+    row: StoredWindow,
+    f1_hz: float | None,
+    f1_standard_error_hz: float | None,
+    damage_score_threshold: float | None,
+) -> WindowView:
+    """A stored window with its mean temperature derived from its sums, and its f1 (`window_views`)."""
     return WindowView(
         window_start=row.window_start,
         window_end=row.window_end,
@@ -132,7 +131,7 @@ def window_view(row: StoredWindow, damage_score_threshold: float | None) -> Wind
         baseline_id=row.baseline_id,
         f1_hz=f1_hz,
         f1_standard_error_hz=f1_standard_error_hz,
-        f1_count=sums.n_estimates,
+        f1_count=row.f1_count or 0,
         mean_temperature_c=mean_from_sums(row.temperature_count or 0, row.temperature_sum_c or 0.0),
         di_noise_floor_percent=row.di_noise_floor_percent,
         damage_score=row.damage_score,
@@ -140,6 +139,20 @@ def window_view(row: StoredWindow, damage_score_threshold: float | None) -> Wind
         damage_score_threshold=damage_score_threshold,
         damage_score_by_group=row.damage_score_by_group or {},
     )
+
+
+def window_views(rows: Sequence[StoredWindow], damage_score_threshold: float | None) -> list[WindowView]:
+    """The windows' views, their f1 and standard error derived from the sums in one pass."""
+    f1_hz, f1_standard_error_hz = f1_from_sum_columns(
+        [row.f1_count or 0 for row in rows],
+        [row.f1_sum_weight_per_hz2 or 0.0 for row in rows],
+        [row.f1_sum_weighted_per_hz or 0.0 for row in rows],
+        [row.f1_sum_weighted_sq or 0.0 for row in rows],
+    )
+    return [
+        window_view(row, f, se, damage_score_threshold)
+        for row, f, se in zip(rows, f1_hz, f1_standard_error_hz, strict=True)
+    ]
 
 
 @dataclass(frozen=True)
@@ -262,7 +275,7 @@ def damage_index_page(
         damage_score_threshold=threshold,
         min_passages_per_bin=bridge.min_passages_per_bin,
         min_dynamic_increment=bridge.min_dynamic_increment,
-        windows=[window_view(row, threshold) for row in rows[:limit]],
+        windows=window_views(rows[:limit], threshold),
         next_start=rows[limit].window_start if len(rows) > limit else None,
     )
 
