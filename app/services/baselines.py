@@ -236,4 +236,5 @@ def activate_baseline(session: Session, bridge: Bridge, baseline: Baseline, now:
         baseline.id,
         window_starts,
         now,
+        every_window=True,  # the locks cover all the bridge's windows
     )

@@ -315,12 +315,16 @@ def recompute_windows(
     now: datetime,
     *,
     bins: BinArrays | None = None,
+    every_window: bool = False,
 ) -> dict[datetime, float | None]:
     """Recompute and store the DI of the given windows; return it per window start.
 
     The caller holds the window locks (worker) or the bridge lock (activation), and
     passes the active baseline (``bins``: its bins when already at hand). Two queries
-    (the accumulators, and the bins unless given) and one bulk UPDATE.
+    (the accumulators, and the bins unless given) and one bulk UPDATE. ``every_window``
+    says ``window_starts`` are all the bridge's windows: the accumulators are then read
+    without a filter on their windows (a year's 365 starts tested per row cost the
+    server a sixth more than the scan).
     """
     starts = sorted(set(window_starts))
     if not starts:
@@ -331,7 +335,9 @@ def recompute_windows(
         store_window_di(session, bridge_id, None, _as_stored(starts, None, None), now)
         on_windows_changed(session, bridge_id, starts, now)
         return dict.fromkeys(starts)
-    accumulators = accumulator_arrays(session, bridge_id, bins.vehicle_class, starts)
+    accumulators = accumulator_arrays(
+        session, bridge_id, bins.vehicle_class, None if every_window else starts
+    )
     result = compute_windows(layout, rules, bins, starts, accumulators)
     scores = compute_scores(layout, rules, bins, starts, accumulators) if SCORE_ENABLED else None
     stored = _as_stored(starts, result, scores)
@@ -361,6 +367,7 @@ def refresh_windows(
         active_baseline_id(session, bridge.id),
         starts,
         now,
+        every_window=window_starts is None,
     )
 
 
