@@ -41,6 +41,7 @@ __all__ = [
     "EXCLUSION_REASONS",
     "DamageIndex",
     "WindowsDamageIndex",
+    "bin_columns",
     "damage_index",
     "damage_index_from_cells",
     "damage_index_from_sums",
@@ -454,6 +455,26 @@ def damage_index_from_cells(
     )
 
 
+def bin_columns(velocity_bins: np.ndarray) -> tuple[int, np.ndarray]:
+    """The bins present, in order, as dense columns: their number and each value's column.
+
+    What ``np.unique(velocity_bins, return_inverse=True)`` gives, without sorting the ~10^5
+    cells of a year: bin indices span a small range (speeds over bin widths), so a presence
+    table over that range finds them and maps each bin to its column in O(n).
+
+    >>> n, columns = bin_columns(np.array([62, 60, 62, 65]))
+    >>> n, columns.tolist()
+    (3, [1, 0, 1, 2])
+    """
+    if not velocity_bins.size:
+        return 0, np.zeros(0, dtype=np.int64)
+    low = int(velocity_bins.min())
+    present = np.zeros(int(velocity_bins.max()) - low + 1, dtype=bool)
+    present[velocity_bins - low] = True
+    column_of = np.cumsum(present) - 1
+    return int(column_of[-1]) + 1, column_of[velocity_bins - low]
+
+
 def damage_index_from_sums(
     window_index: ArrayLike,
     sensor_index: ArrayLike,
@@ -525,17 +546,9 @@ def damage_index_from_sums(
         raise ValueError("baseline_sensor_index out of range")
     keep = n > 0
     w, s, b, n, t = w[keep], s[keep], b[keep], n[keep], t[keep]
-    # Columns: the bins present on either side, in order. Bin indices span a small
-    # range (speeds over bin widths), so a presence table over that range finds them
-    # and maps each bin to its column in O(n), without sorting the ~10^5 cells.
-    every = np.concatenate([b, bb])
-    low = int(every.min()) if every.size else 0
-    span = int(every.max()) - low + 1 if every.size else 0
-    present = np.zeros(span, dtype=bool)
-    present[every - low] = True
-    column_of = np.cumsum(present) - 1
-    shape = (n_windows, n_sensors, int(present.sum()))
-    flat = (w * n_sensors + s) * shape[2] + column_of[b - low]
+    n_columns, columns = bin_columns(np.concatenate([b, bb]))
+    shape = (n_windows, n_sensors, n_columns)
+    flat = (w * n_sensors + s) * n_columns + columns[: len(b)]
     w_count = np.zeros(shape)
     w_sum = np.zeros(shape)
     w_count.reshape(-1)[flat] = n
@@ -544,7 +557,7 @@ def damage_index_from_sums(
         w_mean = np.where(w_count > 0, w_sum / w_count, np.nan)
     b_mean = np.full(shape[1:], np.nan)
     b_count = np.zeros(shape[1:])
-    b_col = column_of[bb - low]
+    b_col = columns[len(b) :]
     b_mean[bs, b_col] = bm
     b_count[bs, b_col] = bn
     return damage_index_windows(

@@ -20,7 +20,7 @@ import numpy as np
 from sqlalchemy.orm import Session
 
 from app.alerts.evaluation import on_windows_recomputed as on_windows_changed
-from app.analysis.damage_index import WindowsDamageIndex, damage_index_from_sums
+from app.analysis.damage_index import WindowsDamageIndex, bin_columns, damage_index_from_sums
 from app.analysis.damage_score import (
     UNCALIBRATED,
     ScoreCalibration,
@@ -226,13 +226,13 @@ def compute_scores(
     known = b_rows >= 0
     w_index, w_rows, w_bin = order[pos[keep]], rows[keep], acc.velocity_bin[keep]
     b_rows, b_bin = b_rows[known], bins.velocity_bin[known]
-    columns, column_of = np.unique(np.concatenate([w_bin, b_bin]), return_inverse=True)
-    n_columns = len(columns)
+    n_columns, column_of = bin_columns(np.concatenate([w_bin, b_bin]))
     w_column, b_column = column_of[: len(w_bin)], column_of[len(w_bin) :]
     w_count = np.zeros((n_windows, n_sensors, n_columns))
     w_sum = np.zeros((n_windows, n_sensors, n_columns))
-    w_count[w_index, w_rows, w_column] = acc.count[keep]
-    w_sum[w_index, w_rows, w_column] = acc.sum_daf[keep]
+    flat = (w_index * n_sensors + w_rows) * n_columns + w_column
+    w_count.reshape(-1)[flat] = acc.count[keep]
+    w_sum.reshape(-1)[flat] = acc.sum_daf[keep]
     b_count = np.zeros((n_sensors, n_columns))
     b_mean = np.full((n_sensors, n_columns), np.nan)
     b_std = np.full((n_sensors, n_columns), np.nan)

@@ -7,6 +7,7 @@ import pytest
 
 from app.analysis.damage_index import (
     EXCLUSION_REASONS,
+    bin_columns,
     damage_index,
     damage_index_from_cells,
     damage_index_from_sums,
@@ -320,3 +321,13 @@ def test_from_sums_rejects_indices_out_of_range():
         damage_index_from_sums([2], [0], [1], [3], [3.3], [], [], [], [], 2, ["A"])
     with pytest.raises(ValueError):
         damage_index_from_sums([0], [1], [1], [3], [3.3], [], [], [], [], 1, ["A"])
+
+
+def test_bin_columns_is_numpys_unique_with_its_inverse():
+    rng = np.random.default_rng(3)
+    for bins in (rng.integers(40, 80, 5000), np.array([7]), np.array([3, 9, 3, 1_000])):
+        values, inverse = np.unique(bins, return_inverse=True)
+        n_columns, columns = bin_columns(bins)
+        assert n_columns == len(values)
+        assert columns.tolist() == inverse.tolist()
+    assert bin_columns(np.zeros(0, dtype=np.int64))[0] == 0

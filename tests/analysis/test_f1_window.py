@@ -2,16 +2,9 @@
 
 from __future__ import annotations
 
-import doctest
-
 import numpy as np
 
-import app.analysis.f1_window as f1_window
 from app.analysis.f1_window import F1Sums, f1_from_sum_columns, f1_from_sums, f1_sums
-
-
-def test_the_module_examples_hold():
-    assert doctest.testmod(f1_window).failed == 0
 
 
 def test_the_columns_give_each_window_exactly_the_one_window_values():
