@@ -81,15 +81,17 @@ def main() -> None:
             bins = baseline_bin_arrays(session, bridge.active_baseline_id or 0)
             assert bins is not None
             starts = window_starts_of(session, bridge_id)[5:6]
-            accumulators = accumulator_arrays(session, bridge_id, bins.vehicle_class, starts)
+            cells = damage_index.window_cells(
+                layout, starts, accumulator_arrays(session, bridge_id, bins.vehicle_class, starts)
+            )
         calls = 300
         cpu = time.process_time()
         for _ in range(calls):
-            damage_index.compute_scores(layout, rules, bins, starts, accumulators)
+            damage_index.compute_scores(layout, rules, bins, cells)
         score_call_s = (time.process_time() - cpu) / calls
         cpu = time.process_time()
         for _ in range(calls):
-            damage_index.compute_windows(layout, rules, bins, starts, accumulators)
+            damage_index.compute_windows(layout, rules, bins, cells)
         di_call_s = (time.process_time() - cpu) / calls
         without = statistics.median(r[1] for r in runs[False])
         with_score = statistics.median(r[1] for r in runs[True])

@@ -133,38 +133,60 @@ def _finite_or_none(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def compute_windows(
-    layout: SensorLayout,
-    rules: DiRules,
-    bins: BinArrays,
-    window_starts: Sequence[datetime],
-    accumulators: AccumulatorArrays,
-) -> WindowsDamageIndex:
-    """Equation (10) for ``window_starts`` from the accumulators of the baseline's class.
+@dataclass(frozen=True)
+class WindowCells:
+    """Accumulator cells of some windows, as row positions: what the DI and the score read.
 
-    Accumulator rows of other windows, or of sensors that are not the bridge's, are left out.
+    Cells of other windows, of sensors that are not the bridge's, and empty ones are left out;
+    `window_cells` maps them once for both computations (an activation has ~10^5 of them).
     """
+
+    n_windows: int
+    window_index: np.ndarray  # position in the window_starts given
+    sensor_row: np.ndarray
+    velocity_bin: np.ndarray
+    count: np.ndarray
+    sum_daf: np.ndarray
+
+
+def window_cells(
+    layout: SensorLayout, window_starts: Sequence[datetime], accumulators: AccumulatorArrays
+) -> WindowCells:
     acc = accumulators
     starts_us = np.array([(s - _EPOCH) // _US for s in window_starts], dtype=np.int64)
     order = np.argsort(starts_us)
     sorted_us = starts_us[order]
-    window_us = acc.window_start_us
-    pos = np.clip(np.searchsorted(sorted_us, window_us), 0, max(len(sorted_us) - 1, 0))
+    pos = np.clip(np.searchsorted(sorted_us, acc.window_start_us), 0, max(len(sorted_us) - 1, 0))
     rows = layout.rows(acc.sensor_id)
-    keep = (rows >= 0) & (sorted_us[pos] == window_us) if len(sorted_us) else np.zeros(len(rows), bool)
-    baseline_rows = layout.rows(bins.sensor_id)
-    known = baseline_rows >= 0
-    return damage_index_from_sums(
+    keep = (rows >= 0) & (acc.count > 0)
+    keep &= sorted_us[pos] == acc.window_start_us if len(sorted_us) else False
+    return WindowCells(
+        len(window_starts),
         order[pos[keep]],
         rows[keep],
         acc.velocity_bin[keep],
         acc.count[keep],
         acc.sum_daf[keep],
+    )
+
+
+def compute_windows(
+    layout: SensorLayout, rules: DiRules, bins: BinArrays, cells: WindowCells
+) -> WindowsDamageIndex:
+    """Equation (10) for the windows of ``cells`` against the baseline's bins."""
+    baseline_rows = layout.rows(bins.sensor_id)
+    known = baseline_rows >= 0
+    return damage_index_from_sums(
+        cells.window_index,
+        cells.sensor_row,
+        cells.velocity_bin,
+        cells.count,
+        cells.sum_daf,
         baseline_rows[known],
         bins.velocity_bin[known],
         bins.count[known],
         bins.mean_daf[known],
-        len(window_starts),
+        cells.n_windows,
         layout.groups,
         min_passages_per_bin=rules.min_passages_per_bin,
         min_dynamic_increment=rules.min_dynamic_increment,
@@ -197,42 +219,29 @@ def calibration_of(bins: BinArrays) -> ScoreCalibration:
     )
 
 
-def compute_scores(
-    layout: SensorLayout,
-    rules: DiRules,
-    bins: BinArrays,
-    window_starts: Sequence[datetime],
-    accumulators: AccumulatorArrays,
-) -> WindowScores:
-    """Damage score (overall, per group) and DI noise floor of ``window_starts``.
+def compute_scores(layout: SensorLayout, rules: DiRules, bins: BinArrays, cells: WindowCells) -> WindowScores:
+    """Damage score (overall, per group) and DI noise floor of the windows of ``cells``.
 
     From the same cells as `compute_windows`: the window's count and mean DAF per (sensor,
     bin) from its accumulators, the baseline's count, mean and std per bin, each sensor's
     residual sd pooled over the baseline's bins, and the baseline's stored calibration.
     The noise floor averages over the cells equation (10) uses (the bridge's DI rules).
     """
-    n_windows = len(window_starts)
+    n_windows = cells.n_windows
     n_sensors = len(layout.sensor_ids)
     if n_windows == 0 or n_sensors == 0:
         return WindowScores.empty(n_windows)
-    acc = accumulators
-    starts_us = np.array([(s - _EPOCH) // _US for s in window_starts], dtype=np.int64)
-    order = np.argsort(starts_us)
-    sorted_us = starts_us[order]
-    pos = np.clip(np.searchsorted(sorted_us, acc.window_start_us), 0, n_windows - 1)
-    rows = layout.rows(acc.sensor_id)
-    keep = (rows >= 0) & (sorted_us[pos] == acc.window_start_us) & (acc.count > 0)
     b_rows = layout.rows(bins.sensor_id)
     known = b_rows >= 0
-    w_index, w_rows, w_bin = order[pos[keep]], rows[keep], acc.velocity_bin[keep]
+    w_index, w_rows, w_bin = cells.window_index, cells.sensor_row, cells.velocity_bin
     b_rows, b_bin = b_rows[known], bins.velocity_bin[known]
     n_columns, column_of = bin_columns(np.concatenate([w_bin, b_bin]))
     w_column, b_column = column_of[: len(w_bin)], column_of[len(w_bin) :]
     w_count = np.zeros((n_windows, n_sensors, n_columns))
     w_sum = np.zeros((n_windows, n_sensors, n_columns))
     flat = (w_index * n_sensors + w_rows) * n_columns + w_column
-    w_count.reshape(-1)[flat] = acc.count[keep]
-    w_sum.reshape(-1)[flat] = acc.sum_daf[keep]
+    w_count.reshape(-1)[flat] = cells.count
+    w_sum.reshape(-1)[flat] = cells.sum_daf
     b_count = np.zeros((n_sensors, n_columns))
     b_mean = np.full((n_sensors, n_columns), np.nan)
     b_std = np.full((n_sensors, n_columns), np.nan)
@@ -338,8 +347,9 @@ def recompute_windows(
     accumulators = accumulator_arrays(
         session, bridge_id, bins.vehicle_class, None if every_window else starts
     )
-    result = compute_windows(layout, rules, bins, starts, accumulators)
-    scores = compute_scores(layout, rules, bins, starts, accumulators) if SCORE_ENABLED else None
+    cells = window_cells(layout, starts, accumulators)
+    result = compute_windows(layout, rules, bins, cells)
+    scores = compute_scores(layout, rules, bins, cells) if SCORE_ENABLED else None
     stored = _as_stored(starts, result, scores)
     store_window_di(session, bridge_id, baseline_id, stored, now)
     # In the same transaction as the windows: a crash cannot lose a state change.

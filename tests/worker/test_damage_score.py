@@ -14,7 +14,7 @@ from app.db.models import Baseline, Bridge, DamageWindow
 from app.db.repositories.baselines import baseline_bin_arrays
 from app.db.repositories.windows import accumulator_arrays
 from app.services.baselines import SCORE_PSEUDO_WINDOWS, create_baseline
-from app.services.damage_index import DiRules, SensorLayout, compute_scores
+from app.services.damage_index import DiRules, SensorLayout, compute_scores, window_cells
 from app.services.windows import window_bounds
 from app.worker.loop import Worker
 from tests.factories import T0, fleet, make_bridge
@@ -80,12 +80,12 @@ def test_stored_score_equals_scratch_and_separates_damage(factory, database_url:
         # The noise floor averages over exactly the cells equation (10) used.
         starts = sorted(windows)
         bins = baseline_bin_arrays(session, baseline.id)
+        layout = SensorLayout.of(bridge)
         scores = compute_scores(
-            SensorLayout.of(bridge),
+            layout,
             DiRules(bridge.min_passages_per_bin, bridge.min_dynamic_increment),
             bins,
-            starts,
-            accumulator_arrays(session, bridge_id, bins.vehicle_class, starts),
+            window_cells(layout, starts, accumulator_arrays(session, bridge_id, bins.vehicle_class, starts)),
         )
         assert scores.n_di_cells == [windows[s].n_cells for s in starts]
         healthy = windows[window_bounds(T0 + 3 * DAY, 86400)[0]]
