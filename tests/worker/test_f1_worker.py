@@ -21,7 +21,7 @@ from app.config import Settings
 from app.db.engine import unit_of_work
 from app.db.models import Bridge, DamageWindow, Passage
 from app.db.repositories.windows import windows_between
-from app.services.views import WindowView, window_view
+from app.services.views import WindowView, window_views
 from app.worker.loop import Worker
 from app.worker.reprocess import reprocess_bridge
 from simulator import scenario as scen
@@ -128,7 +128,7 @@ def test_a_passage_without_a_tail_stores_no_f1_and_its_reason(factory, database_
 def _windows(session: Session, bridge_id: int) -> dict[datetime, WindowView]:
     """The windows as the API shows them (f1 derived from the stored sums)."""
     rows = windows_between(session, bridge_id, None, None, limit=10_000)
-    return {r.window_start: window_view(r, damage_score_threshold=None) for r in rows}
+    return {view.window_start: view for view in window_views(rows, damage_score_threshold=None)}
 
 
 def test_window_f1_equals_the_aggregate_from_scratch_and_survives_reprocessing(
