@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from datetime import UTC, datetime, timedelta
+from itertools import chain
 
 import numpy as np
 from sqlalchemy.orm import Session
@@ -34,6 +35,7 @@ from app.db.repositories.windows import (
     AccumulatorArrays,
     BridgeState,
     WindowDi,
+    accumulator_array_chunks,
     accumulator_arrays,
     store_window_di,
     window_starts_of,
@@ -314,6 +316,54 @@ def _as_stored(
     )
 
 
+#: Windows per accumulator query when many are recomputed (an activation: a year is 365):
+#: the server reads the next chunk while this process computes on the last.
+CHUNK_WINDOWS = 64
+
+
+def _computed(
+    layout: SensorLayout,
+    rules: DiRules,
+    bins: BinArrays,
+    starts: Sequence[datetime],
+    accumulators: AccumulatorArrays,
+) -> WindowDi:
+    cells = window_cells(layout, starts, accumulators)
+    result = compute_windows(layout, rules, bins, cells)
+    scores = compute_scores(layout, rules, bins, cells) if SCORE_ENABLED else None
+    return _as_stored(starts, result, scores)
+
+
+def _computed_in_chunks(
+    session: Session,
+    bridge_id: int,
+    layout: SensorLayout,
+    rules: DiRules,
+    bins: BinArrays,
+    starts: Sequence[datetime],
+) -> WindowDi:
+    """`_computed` over consecutive runs of ``starts`` (sorted), each read by its start range.
+
+    A window's DI and score depend on its own accumulators only, so the runs are independent;
+    a range may hold accumulators of windows not asked for, which `window_cells` leaves out.
+    """
+    n_chunks = math.ceil(len(starts) / CHUNK_WINDOWS)
+    chunks = [
+        starts[i * len(starts) // n_chunks : (i + 1) * len(starts) // n_chunks] for i in range(n_chunks)
+    ]
+    parts = [
+        _computed(layout, rules, bins, chunk, accumulators)
+        for chunk, accumulators in zip(
+            chunks,
+            accumulator_array_chunks(
+                session, bridge_id, bins.vehicle_class, [(chunk[0], chunk[-1]) for chunk in chunks]
+            ),
+            strict=True,
+        )
+    ]
+    return WindowDi(*(list(chain.from_iterable(getattr(p, f.name) for p in parts)) for f in fields(WindowDi)))
+
+
 def recompute_windows(
     session: Session,
     bridge_id: int,
@@ -344,13 +394,13 @@ def recompute_windows(
         store_window_di(session, bridge_id, None, _as_stored(starts, None, None), now)
         on_windows_changed(session, bridge_id, starts, now)
         return dict.fromkeys(starts)
-    accumulators = accumulator_arrays(
-        session, bridge_id, bins.vehicle_class, None if every_window else starts
-    )
-    cells = window_cells(layout, starts, accumulators)
-    result = compute_windows(layout, rules, bins, cells)
-    scores = compute_scores(layout, rules, bins, cells) if SCORE_ENABLED else None
-    stored = _as_stored(starts, result, scores)
+    if len(starts) >= 2 * CHUNK_WINDOWS:
+        stored = _computed_in_chunks(session, bridge_id, layout, rules, bins, starts)
+    else:
+        accumulators = accumulator_arrays(
+            session, bridge_id, bins.vehicle_class, None if every_window else starts
+        )
+        stored = _computed(layout, rules, bins, starts, accumulators)
     store_window_di(session, bridge_id, baseline_id, stored, now)
     # In the same transaction as the windows: a crash cannot lose a state change.
     on_windows_changed(session, bridge_id, starts, now)

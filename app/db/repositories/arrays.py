@@ -11,7 +11,7 @@ cursor and numpy converts the list of tuples in C.
 from __future__ import annotations
 
 import struct
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
@@ -170,19 +170,56 @@ def fetch_columns(
     Unix epoch.
     """
     if is_postgresql(session):
-        # One bytea of fixed-width binary records, not a row per result: a Python step
-        # per row is what this avoids (and string_agg costs the server less than
-        # array_agg per column, and sends no length per value).
-        record = " || ".join(f"{_KINDS[kind][1]}(c{i})" for i, kind in enumerate(kinds))
-        names = ", ".join(f"c{i}" for i in range(len(kinds)))
-        sql = f"SELECT string_agg({record}, ''::bytea) FROM ({pg_sql}) AS q({names})"
         raw = session.connection().connection.driver_connection
         with raw.cursor() as cursor:  # type: ignore[union-attr]
-            cursor.execute(sql, dict(params), binary=True)
-            row = cursor.fetchone()
-        data = b"" if row is None or row[0] is None else row[0]
-        return _parse_packed(data, kinds)
-    rows = session.execute(portable).all()
+            cursor.execute(_packed_sql(pg_sql, kinds), dict(params), binary=True)
+            return _parse_packed(_packed_bytes(cursor.fetchone()), kinds)
+    return _rows_as_columns(session.execute(portable).all(), kinds)
+
+
+def fetch_column_chunks(
+    session: Session,
+    pg_sql: str,
+    portables: Sequence[Executable],
+    kinds: Sequence[str],
+    params: Sequence[Mapping[str, Any]],
+) -> Iterator[list[np.ndarray]]:
+    """`fetch_columns` of several queries, yielded one by one, in order.
+
+    On PostgreSQL all the queries are sent at once (psycopg's pipeline mode): the server runs
+    the next while the caller works on the columns of the last, so a long read and the
+    computation on it overlap on two cores instead of following each other.
+    """
+    if not is_postgresql(session):
+        for portable in portables:
+            yield _rows_as_columns(session.execute(portable).all(), kinds)
+        return
+    sql = _packed_sql(pg_sql, kinds)
+    raw = session.connection().connection.driver_connection
+    with raw.pipeline() as pipeline:  # type: ignore[union-attr]
+        cursors = [raw.cursor() for _ in params]  # type: ignore[union-attr]
+        for cursor, chunk_params in zip(cursors, params, strict=True):
+            cursor.execute(sql, dict(chunk_params), binary=True)
+        pipeline.sync()  # send them all now, not when the first result is asked for
+        for cursor in cursors:
+            with cursor:
+                yield _parse_packed(_packed_bytes(cursor.fetchone()), kinds)
+
+
+def _packed_sql(pg_sql: str, kinds: Sequence[str]) -> str:
+    # One bytea of fixed-width binary records, not a row per result: a Python step
+    # per row is what this avoids (and string_agg costs the server less than
+    # array_agg per column, and sends no length per value).
+    record = " || ".join(f"{_KINDS[kind][1]}(c{i})" for i, kind in enumerate(kinds))
+    names = ", ".join(f"c{i}" for i in range(len(kinds)))
+    return f"SELECT string_agg({record}, ''::bytea) FROM ({pg_sql}) AS q({names})"
+
+
+def _packed_bytes(row: Any) -> bytes:
+    return b"" if row is None or row[0] is None else bytes(row[0])
+
+
+def _rows_as_columns(rows: Sequence[Any], kinds: Sequence[str]) -> list[np.ndarray]:
     if not rows:
         return [np.empty(0, dtype=_KINDS[k][3]) for k in kinds]
     table = np.array(rows, dtype=np.float64)

@@ -9,7 +9,7 @@ by a holder of the window's row lock, which serialises its updates.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any, NamedTuple, cast
@@ -18,6 +18,7 @@ import numpy as np
 import orjson
 from sqlalchemy import (
     Integer,
+    Select,
     Table,
     Text,
     bindparam,
@@ -34,7 +35,14 @@ from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
 from app.db.models import Bridge, DamageWindow, WindowAccumulator
-from app.db.repositories.arrays import Float8Array, Int4Array, Int8Array, fetch_columns, is_postgresql
+from app.db.repositories.arrays import (
+    Float8Array,
+    Int4Array,
+    Int8Array,
+    fetch_column_chunks,
+    fetch_columns,
+    is_postgresql,
+)
 
 
 @dataclass(frozen=True)
@@ -324,13 +332,7 @@ def accumulator_arrays(
     params: dict[str, object] = {"bridge_id": bridge_id, "vehicle_class": vehicle_class}
     pg_sql = _ACCUMULATORS_PG
     a = WindowAccumulator
-    # SQLite stores UTC as 'YYYY-MM-DD HH:MM:SS.ffffff'.
-    start_us = func.strftime("%s", a.window_start) * 1_000_000 + func.coalesce(
-        sql_cast(func.substr(a.window_start, 21, 6), Integer), 0
-    )
-    portable = select(start_us, a.sensor_id, a.velocity_bin, a.count, a.sum_daf).where(
-        a.bridge_id == bridge_id, a.vehicle_class == vehicle_class
-    )
+    portable = _portable_accumulators(bridge_id, vehicle_class)
     if window_starts is not None:
         if not window_starts:
             empty = np.empty(0, dtype=np.int64)
@@ -342,6 +344,39 @@ def accumulator_arrays(
         session, pg_sql, portable, _ACCUMULATOR_KINDS, params
     )
     return AccumulatorArrays(window_us, sensor_id, velocity_bin, count, sum_daf)
+
+
+def accumulator_array_chunks(
+    session: Session, bridge_id: int, vehicle_class: str, start_ranges: Sequence[tuple[datetime, datetime]]
+) -> Iterator[AccumulatorArrays]:
+    """`accumulator_arrays` of the windows starting in each [first, last] range, range by range.
+
+    All the ranges' queries go out at once on PostgreSQL (`fetch_column_chunks`), so the
+    caller's work on one range overlaps the server's reading of the next.
+    """
+    a = WindowAccumulator
+    pg_sql = _ACCUMULATORS_PG + " AND window_start >= %(first)s AND window_start <= %(last)s"
+    base = {"bridge_id": bridge_id, "vehicle_class": vehicle_class}
+    portables = [
+        _portable_accumulators(bridge_id, vehicle_class).where(
+            a.window_start >= first, a.window_start <= last
+        )
+        for first, last in start_ranges
+    ]
+    params = [{**base, "first": first, "last": last} for first, last in start_ranges]
+    for columns in fetch_column_chunks(session, pg_sql, portables, _ACCUMULATOR_KINDS, params):
+        yield AccumulatorArrays(*columns)
+
+
+def _portable_accumulators(bridge_id: int, vehicle_class: str) -> Select[Any, int, int, int, float]:
+    a = WindowAccumulator
+    # SQLite stores UTC as 'YYYY-MM-DD HH:MM:SS.ffffff'.
+    start_us = func.strftime("%s", a.window_start) * 1_000_000 + func.coalesce(
+        sql_cast(func.substr(a.window_start, 21, 6), Integer), 0
+    )
+    return select(start_us, a.sensor_id, a.velocity_bin, a.count, a.sum_daf).where(
+        a.bridge_id == bridge_id, a.vehicle_class == vehicle_class
+    )
 
 
 # The groups' DI and scores go as JSON arrays, matched to the other columns by position.
@@ -676,6 +711,7 @@ __all__ = [
     "StoredWindow",
     "WindowDi",
     "WindowF1Sums",
+    "accumulator_array_chunks",
     "accumulator_arrays",
     "add_to_accumulators",
     "add_to_window_f1_sums",

@@ -1,0 +1,129 @@
+"""An activation recomputed in chunks of windows stores what one pass over all of them stores.
+
+Many windows are read in consecutive start ranges (on PostgreSQL, all the ranges' queries sent
+at once); a range also holds accumulators of windows that were not asked for, and of another
+vehicle class, which must change nothing.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime, timedelta
+
+import numpy as np
+import pytest
+from sqlalchemy import insert
+
+from app.db.engine import build_engine, session_factory, unit_of_work
+from app.db.models import Baseline, BaselineBin, Bridge, DamageWindow, WindowAccumulator
+from app.db.repositories.windows import StoredWindow, windows_between
+from app.services import damage_index
+from app.services.baselines import activate_baseline
+from tests.factories import make_bridge
+
+T0 = datetime(2026, 3, 1, tzinfo=UTC)
+N_WINDOWS = 11
+N_BINS = 12
+CLASS = "1+1+3"
+
+
+def _load(session) -> int:  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(5)
+    now = datetime.now(UTC)
+    bridge = make_bridge(session, min_passages_per_bin=2)
+    baseline = Baseline(
+        bridge_id=bridge.id,
+        name="healthy",
+        period_start=T0 - timedelta(days=30),
+        period_end=T0,
+        vehicle_class=CLASS,
+        n_passages=600,
+        created_at=now,
+    )
+    session.add(baseline)
+    session.flush()
+    session.execute(
+        insert(BaselineBin),
+        [
+            {
+                "baseline_id": baseline.id,
+                "sensor_id": s.id,
+                "velocity_bin": 40 + b,
+                "count": 10,
+                "mean_daf": 1.1 + 0.01 * b,
+                "std_daf": 0.02,
+            }
+            for s in bridge.sensors
+            for b in range(N_BINS)
+        ],
+    )
+    days = [d for d in range(N_WINDOWS + 1) if d != 6]  # day 6 has accumulators but no window
+    session.execute(
+        insert(DamageWindow),
+        [
+            {
+                "bridge_id": bridge.id,
+                "window_start": T0 + timedelta(days=d),
+                "window_end": T0 + timedelta(days=d + 1),
+                "n_passages": 50,
+                "di_by_group_percent": {},
+                "n_bins": 0,
+                "n_cells": 0,
+                "updated_at": now,
+            }
+            for d in days
+        ],
+    )
+    cells = []
+    for d in range(N_WINDOWS + 1):
+        for vehicle_class in (CLASS, "1+2"):
+            for s in bridge.sensors:
+                for b in rng.choice(N_BINS + 3, size=N_BINS, replace=False):  # some bins off the baseline
+                    n = int(rng.integers(1, 6))
+                    mean = 1.1 + 0.01 * b + rng.normal(0, 0.02)
+                    cells.append(
+                        {
+                            "bridge_id": bridge.id,
+                            "window_start": T0 + timedelta(days=d),
+                            "vehicle_class": vehicle_class,
+                            "sensor_id": s.id,
+                            "velocity_bin": 40 + int(b),
+                            "count": n,
+                            "sum_daf": n * mean,
+                            "sum_sq_daf": n * mean * mean,
+                        }
+                    )
+    session.execute(insert(WindowAccumulator), cells)
+    bridge.active_baseline_id = baseline.id
+    return bridge.id
+
+
+def _activated(factory, bridge_id: int) -> list[StoredWindow]:  # type: ignore[no-untyped-def]
+    with factory() as session:
+        bridge = session.get(Bridge, bridge_id)
+        activate_baseline(session, bridge, session.get(Baseline, bridge.active_baseline_id), T0)
+        stored = windows_between(session, bridge_id, None, None, 1000)
+        session.rollback()
+    return stored
+
+
+def test_chunks_store_what_one_pass_stores(database_url: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    engine = build_engine(database_url)
+    factory = session_factory(engine)
+    try:
+        with unit_of_work(factory) as session:
+            bridge_id = _load(session)
+        one_pass = _activated(factory, bridge_id)
+        monkeypatch.setattr(damage_index, "CHUNK_WINDOWS", 2)  # 11 windows: chunks of 2 or 3
+        chunked = _activated(factory, bridge_id)
+    finally:
+        engine.dispose()
+    assert len(one_pass) == N_WINDOWS
+    assert all(w.di_percent is not None and w.damage_score is not None for w in one_pass)
+    for whole, part in zip(one_pass, chunked, strict=True):
+        assert part._replace(
+            di_percent=None, di_noise_floor_percent=None, damage_score=None, damage_score_p_value=None
+        ) == whole._replace(
+            di_percent=None, di_noise_floor_percent=None, damage_score=None, damage_score_p_value=None
+        )
+        for name in ("di_percent", "di_noise_floor_percent", "damage_score", "damage_score_p_value"):
+            assert getattr(part, name) == pytest.approx(getattr(whole, name), rel=1e-12), name
