@@ -128,7 +128,12 @@ def load_year(factory) -> int:  # type: ignore[no-untyped-def]
         session.execute(insert(WindowAccumulator), cells)
         session.flush()
         refresh_windows(session, bridge, None, now)
-        return bridge.id
+    with factory() as session:
+        if session.get_bind().dialect.name == "postgresql":
+            # Planner statistics, as autovacuum keeps them for tables that filled over a year.
+            session.execute(text("ANALYZE"))
+            session.commit()
+    return bridge.id
 
 
 def f1_and_temperature_sums(rng: np.random.Generator, n_passages: int) -> dict[str, float]:
@@ -188,9 +193,18 @@ def backend_pids(engine, url: str) -> list[int]:  # type: ignore[no-untyped-def]
         )
 
 
-def activation_ms(factory, bridge_id: int, n: int) -> tuple[list[float], list[float]]:  # type: ignore[no-untyped-def]
-    """Wall and CPU (client + server backend) ms of activating the bridge's baseline again."""
-    walls, cpus = [], []
+def machine_cpu_s() -> float:
+    """CPU time of every process on the machine so far (/proc/stat: user, nice, system), s."""
+    fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:4]
+    return sum(int(f) for f in fields) * CLOCK_TICK_S
+
+
+def activation_ms(factory, bridge_id: int, n: int) -> tuple[list[float], list[float], list[float]]:  # type: ignore[no-untyped-def]
+    """Wall, CPU (client + server backend) and machine CPU ms of activating the bridge's baseline again.
+
+    The machine's CPU counts PostgreSQL's parallel workers too (and whatever else runs).
+    """
+    walls, cpus, machine = [], [], []
     for _ in range(n):
         with factory() as session:
             bridge = session.get(Bridge, bridge_id)
@@ -201,11 +215,13 @@ def activation_ms(factory, bridge_id: int, n: int) -> tuple[list[float], list[fl
                 else None
             )
             server, cpu, started = backend_cpu_s(pid), time.process_time(), time.perf_counter()
+            everything = machine_cpu_s()
             activate_baseline(session, bridge, baseline, datetime.now(UTC))
             walls.append((time.perf_counter() - started) * 1e3)
             cpus.append((time.process_time() - cpu + backend_cpu_s(pid) - server) * 1e3)
+            machine.append((machine_cpu_s() - everything) * 1e3)
             session.rollback()
-    return walls, cpus
+    return walls, cpus, machine
 
 
 def main() -> None:
@@ -241,7 +257,7 @@ def main() -> None:
             cpu_after = process_cpu_s(server.pid) + sum(map(backend_cpu_s, backend_pids(engine, url)))
             get_cpu_ms = (cpu_after - cpu_before) / args.requests * 1e3
             floor = timed_gets(client, "/healthz", args.requests)
-        walls, cpus = activation_ms(factory, bridge_id, args.activations)
+        walls, cpus, machine = activation_ms(factory, bridge_id, args.activations)
         backend = "SQLite" if args.sqlite else "PostgreSQL"
         print(
             f"\n{N_WINDOWS} windows, {N_WINDOWS * 15 * N_BINS} accumulator rows, {backend}, "
@@ -253,6 +269,7 @@ def main() -> None:
             ("HTTP floor: GET /healthz", floor),
             ("baseline activation, wall", walls),
             ("baseline activation, CPU (this process + server backend)", cpus),
+            ("baseline activation, CPU of the whole machine", machine),
         ]:
             p95 = float(np.percentile(values, 95))
             print(f"{label:<62} {statistics.median(values):>10.1f} {p95:>8.1f}")

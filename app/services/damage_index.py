@@ -316,8 +316,8 @@ def _as_stored(
     )
 
 
-#: Windows per accumulator query when many are recomputed (an activation: a year is 365):
-#: the server reads the next chunk while this process computes on the last.
+#: Windows per accumulator range when many are recomputed (an activation: a year is 365): the
+#: server reads the ranges in parallel workers, and the next ones while this process computes.
 CHUNK_WINDOWS = 64
 
 
@@ -351,16 +351,12 @@ def _computed_in_chunks(
     chunks = [
         starts[i * len(starts) // n_chunks : (i + 1) * len(starts) // n_chunks] for i in range(n_chunks)
     ]
-    parts = [
-        _computed(layout, rules, bins, chunk, accumulators)
-        for chunk, accumulators in zip(
-            chunks,
-            accumulator_array_chunks(
-                session, bridge_id, bins.vehicle_class, [(chunk[0], chunk[-1]) for chunk in chunks]
-            ),
-            strict=True,
-        )
-    ]
+    ranges = [(chunk[0], chunk[-1]) for chunk in chunks]
+    computed = {
+        i: _computed(layout, rules, bins, chunks[i], accumulators)
+        for i, accumulators in accumulator_array_chunks(session, bridge_id, bins.vehicle_class, ranges)
+    }
+    parts = [computed[i] for i in range(n_chunks)]
     return WindowDi(*(list(chain.from_iterable(getattr(p, f.name) for p in parts)) for f in fields(WindowDi)))
 
 

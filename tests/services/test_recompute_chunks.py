@@ -11,7 +11,7 @@ from datetime import UTC, datetime, timedelta
 
 import numpy as np
 import pytest
-from sqlalchemy import insert
+from sqlalchemy import insert, text
 
 from app.db.engine import build_engine, session_factory, unit_of_work
 from app.db.models import Baseline, BaselineBin, Bridge, DamageWindow, WindowAccumulator
@@ -97,8 +97,20 @@ def _load(session) -> int:  # type: ignore[no-untyped-def]
     return bridge.id
 
 
+#: Parallel plans however small the tables, so the ranges' parts arrive as the workers finish.
+CHEAP_PARALLEL = (
+    "parallel_setup_cost = 0",
+    "parallel_tuple_cost = 0",
+    "min_parallel_table_scan_size = 0",
+    "min_parallel_index_scan_size = 0",
+)
+
+
 def _activated(factory, bridge_id: int) -> list[StoredWindow]:  # type: ignore[no-untyped-def]
     with factory() as session:
+        if session.get_bind().dialect.name == "postgresql":
+            for setting in CHEAP_PARALLEL:
+                session.execute(text(f"SET LOCAL {setting}"))
         bridge = session.get(Bridge, bridge_id)
         activate_baseline(session, bridge, session.get(Baseline, bridge.active_baseline_id), T0)
         stored = windows_between(session, bridge_id, None, None, 1000)

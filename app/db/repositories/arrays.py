@@ -183,27 +183,32 @@ def fetch_column_chunks(
     portables: Sequence[Executable],
     kinds: Sequence[str],
     params: Sequence[Mapping[str, Any]],
-) -> Iterator[list[np.ndarray]]:
-    """`fetch_columns` of several queries, yielded one by one, in order.
+) -> Iterator[tuple[int, list[np.ndarray]]]:
+    """`fetch_columns` of several queries, as (position in ``params``, columns) when each is ready.
 
-    On PostgreSQL all the queries are sent at once (psycopg's pipeline mode): the server runs
-    the next while the caller works on the columns of the last, so a long read and the
-    computation on it overlap on two cores instead of following each other.
+    On PostgreSQL they run as one ``UNION ALL`` of the packed queries, streamed row by row
+    (psycopg's single-row mode). The planner may run the parts in parallel workers (a Parallel
+    Append: each part's aggregate in one process), so the parts come in any order; and the
+    server goes on with the next parts while the caller works on one, so the read and the
+    computation on it overlap instead of following each other. ``pg_sql`` names its
+    parameters as ``%(name)s``; each part's get a suffix of their own.
     """
     if not is_postgresql(session):
-        for portable in portables:
-            yield _rows_as_columns(session.execute(portable).all(), kinds)
+        for i, portable in enumerate(portables):
+            yield i, _rows_as_columns(session.execute(portable).all(), kinds)
         return
-    sql = _packed_sql(pg_sql, kinds)
+    packed = _packed_sql(pg_sql, kinds)
+    parts, bound = [], {}
+    for i, chunk_params in enumerate(params):
+        part = packed
+        for name in sorted(chunk_params, key=len, reverse=True):  # 'first' before 'f'
+            part = part.replace(f"%({name})s", f"%({name}_{i})s")
+            bound[f"{name}_{i}"] = chunk_params[name]
+        parts.append(f"SELECT {i} AS part, packed FROM ({part}) AS p{i}(packed)")
     raw = session.connection().connection.driver_connection
-    with raw.pipeline() as pipeline:  # type: ignore[union-attr]
-        cursors = [raw.cursor() for _ in params]  # type: ignore[union-attr]
-        for cursor, chunk_params in zip(cursors, params, strict=True):
-            cursor.execute(sql, dict(chunk_params), binary=True)
-        pipeline.sync()  # send them all now, not when the first result is asked for
-        for cursor in cursors:
-            with cursor:
-                yield _parse_packed(_packed_bytes(cursor.fetchone()), kinds)
+    with raw.cursor() as cursor:  # type: ignore[union-attr]
+        for i, data in cursor.stream(" UNION ALL ".join(parts), bound, binary=True):
+            yield i, _parse_packed(_packed_bytes((data,)), kinds)
 
 
 def _packed_sql(pg_sql: str, kinds: Sequence[str]) -> str:

@@ -348,11 +348,12 @@ def accumulator_arrays(
 
 def accumulator_array_chunks(
     session: Session, bridge_id: int, vehicle_class: str, start_ranges: Sequence[tuple[datetime, datetime]]
-) -> Iterator[AccumulatorArrays]:
-    """`accumulator_arrays` of the windows starting in each [first, last] range, range by range.
+) -> Iterator[tuple[int, AccumulatorArrays]]:
+    """`accumulator_arrays` of the windows starting in each [first, last] range, as (range's
+    position, arrays), in the order the ranges are read.
 
-    All the ranges' queries go out at once on PostgreSQL (`fetch_column_chunks`), so the
-    caller's work on one range overlaps the server's reading of the next.
+    One query on PostgreSQL (`fetch_column_chunks`): the server may read the ranges in
+    parallel, and the caller's work on one overlaps the server's reading of the next.
     """
     a = WindowAccumulator
     pg_sql = _ACCUMULATORS_PG + " AND window_start >= %(first)s AND window_start <= %(last)s"
@@ -364,8 +365,8 @@ def accumulator_array_chunks(
         for first, last in start_ranges
     ]
     params = [{**base, "first": first, "last": last} for first, last in start_ranges]
-    for columns in fetch_column_chunks(session, pg_sql, portables, _ACCUMULATOR_KINDS, params):
-        yield AccumulatorArrays(*columns)
+    for i, columns in fetch_column_chunks(session, pg_sql, portables, _ACCUMULATOR_KINDS, params):
+        yield i, AccumulatorArrays(*columns)
 
 
 def _portable_accumulators(bridge_id: int, vehicle_class: str) -> Select[Any, int, int, int, float]:
