@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 import orjson
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from app.api.body_limit import INFLATE_CHUNK_BYTES, BodyLimitMiddleware
 from app.api.schemas.json_body import parse_passage_json
@@ -66,6 +68,52 @@ def test_decode_is_exact_little_endian_float32() -> None:
     assert decode_f32le_base64("AAAAAB==") is None  # unused bits set: not the canonical encoding
     assert decode_f32le_base64("AAAA\nAAAA") is None  # no line breaks
     assert decode_f32le_base64("AAAAé===") is None  # not ASCII
+
+
+def reference_decode(text: str) -> np.ndarray | None:
+    """The definition: standard base64 whose decoded bytes re-encode to the very same text."""
+    try:
+        raw = base64.b64decode(text, validate=True)
+    except ValueError:  # binascii.Error is one
+        return None
+    if len(raw) % 4 or base64.b64encode(raw) != text.encode("ascii"):
+        return None
+    return np.frombuffer(raw, dtype="<f4").astype(np.float64)
+
+
+_B64_CHARS = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/"
+
+
+@st.composite
+def near_base64(draw: st.DrawFn) -> str:
+    """A canonical encoding of 0-13 bytes, then a few edits: characters (the alphabet, ``=``,
+    a space, a line break, a non-ASCII letter, ``-_``) changed, inserted or removed."""
+    text = list(base64.b64encode(draw(st.binary(max_size=13))).decode())
+    chars = st.sampled_from([*_B64_CHARS[:6], "+", "/", "=", " ", "\n", "é", "-", "_"])
+    for _ in range(draw(st.integers(0, 3))):
+        kind = draw(st.sampled_from(["set", "insert", "delete"]))
+        at = draw(st.integers(0, len(text)))
+        if kind == "insert":
+            text.insert(at, draw(chars))
+        elif text and at < len(text):
+            if kind == "set":
+                text[at] = draw(chars)
+            else:
+                del text[at]
+    return "".join(text)
+
+
+@settings(max_examples=3000, deadline=None)
+@given(near_base64())
+def test_decode_accepts_exactly_the_canonical_encodings(text: str) -> None:
+    # The fast checks (strict decoding, the length, the last partial group re-encoded) against
+    # the whole text re-encoded: the same text accepted, the same values, or both refuse.
+    expected, decoded = reference_decode(text), decode_f32le_base64(text)
+    if expected is None:
+        assert decoded is None, text
+    else:
+        assert decoded is not None, text
+        np.testing.assert_array_equal(decoded, expected)
 
 
 def test_digest_equal_for_float32_numbers_in_either_encoding() -> None:

@@ -7,7 +7,6 @@ future) live in `app.services.ingestion`, which names the offending fields the s
 
 from __future__ import annotations
 
-import base64
 import binascii
 import re
 from datetime import datetime
@@ -239,21 +238,37 @@ def decode_f32le_base64(text: str) -> np.ndarray | None:
 
     Malformed: not the canonical standard base64 of its bytes (`BASE64_PATTERN`, with the
     unused bits of the last character zero, as every encoder writes them), or a decoded length
-    that is not a multiple of 4 bytes. One C-level pass each (``b64decode``, ``b64encode`` to
-    compare, ``frombuffer``, ``astype``): no Python work per sample. (A regex match of the
-    pattern costs twice the decoding.)
+    that is not a multiple of 4 bytes. ``a2b_base64`` in strict mode refuses any character
+    outside the alphabet and misplaced or excess padding; the length then says whether the
+    padding is exactly the one the bytes need, and re-encoding the last partial group (1 or 2
+    bytes) whether its unused bits are zero: every whole group of 4 characters is the only
+    encoding of its 3 bytes. That is the check of comparing the whole re-encoded text, for a
+    third of the time (re-encoding all of it cost as much as decoding). No Python work per
+    sample; a regex match of the pattern would cost twice the decoding.
 
     Returns
     -------
     ndarray, shape (n_samples,), float64, or None
     """
     try:
-        raw = base64.b64decode(text, validate=True)
-    except (binascii.Error, ValueError):
+        raw = binascii.a2b_base64(text, strict_mode=True)
+    except (binascii.Error, ValueError):  # ValueError: not ASCII
         return None
-    if len(raw) % 4 or base64.b64encode(raw) != text.encode("ascii"):
+    if len(raw) % 4 or len(text) != (len(raw) + 2) // 3 * 4:
         return None
+    partial = len(raw) % 3
+    if partial and binascii.b2a_base64(raw[-partial:], newline=False) != text[-4:].encode("ascii"):
+        return None  # unused bits set: not the canonical encoding
     return np.frombuffer(raw, dtype="<f4").astype(np.float64)
+
+
+def _finite_within_bound(array: np.ndarray) -> bool:
+    """Every value finite and within ``MAX_ABS_STRAIN_MICROSTRAIN`` (two reductions: a NaN
+    fails both comparisons, an infinity one), so that the checks naming the first bad sample
+    run only for a trace that has one."""
+    return array.size == 0 or bool(
+        array.min() >= -MAX_ABS_STRAIN_MICROSTRAIN and array.max() <= MAX_ABS_STRAIN_MICROSTRAIN
+    )
 
 
 def _trace_array(
@@ -278,12 +293,7 @@ def _trace_array(
                 )
             )
             return None
-        finite = np.isfinite(array)
-        if not finite.all():
-            index = int(np.flatnonzero(~finite)[0])
-            errors.append(field_error([*loc, index], "Input should be a finite number", "finite_number"))
-            return None
-        return array
+        return array  # finite and within the bound: checked by the caller
     if isinstance(series, np.ndarray) and series.dtype == np.float64 and series.ndim == 1:
         return series  # parsed straight into an array (json_body.parse_passage_json)
     if not isinstance(series, list):
@@ -332,6 +342,14 @@ def traces_as_arrays(
         if array is None:
             continue
         strain[code] = array  # the list goes now, not after every trace is converted
+        if _finite_within_bound(array):
+            arrays[code] = array
+            continue
+        finite = np.isfinite(array)  # only a base64 trace can hold a NaN or an infinity
+        if not finite.all():
+            index = int(np.flatnonzero(~finite)[0])
+            errors.append(field_error([*loc, index], "Input should be a finite number", "finite_number"))
+            continue
         beyond = np.flatnonzero(np.abs(array) > MAX_ABS_STRAIN_MICROSTRAIN)
         if beyond.size:
             index = int(beyond[0])
