@@ -6,6 +6,7 @@ import json
 from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
 
+import pytest
 from fastapi.testclient import TestClient
 
 from app.api.problems import PROBLEM_JSON
@@ -208,3 +209,29 @@ def test_wrong_content_type_is_415_and_unknown_bridge_404(
         "bridge id 0",
     )
     assert count_rows(database_url) == (0, 0)
+
+
+@pytest.mark.parametrize("raw_id", ["0", "2147483648", "abc", "99999999999999999999"])
+def test_a_bridge_id_out_of_bridgeid_is_fastapis_422(client: TestClient, bridge: dict, raw_id: str) -> None:
+    # The ingestion route's own path takes plain ids only; these go to FastAPI's handler.
+    response = client.post(
+        f"/v1/bridges/{raw_id}/passages",
+        content=json.dumps(good_body()),
+        headers={"content-type": "application/json"},
+    )
+    assert_problem(response, 422, f"bridge id {raw_id!r}")
+    assert response.json()["errors"][0]["loc"] == ["path", "bridge_id"]
+
+
+def test_a_bridge_id_with_leading_zeros_is_the_bridge(
+    client: TestClient, bridge: dict, database_url: str
+) -> None:
+    # FastAPI reads "007" as 7; so does the route's own path.
+    response = client.post(
+        f"/v1/bridges/000{bridge['id']}/passages",
+        content=json.dumps(good_body()),
+        headers={"content-type": "application/json"},
+    )
+    assert response.status_code == 202, response.text
+    assert response.json()["bridge_id"] == bridge["id"]
+    assert count_rows(database_url) == (1, 1)
