@@ -1,9 +1,11 @@
 """Ingestion of vendor passages: tell a retry from a conflict, store passage + trace.
 
 The order matters for "nothing stored on bad input": every check runs before the first
-insert, and the passage row and its trace row go into the caller's transaction together (one
-statement on PostgreSQL; a batch item in its own savepoint), so a passage lands whole or not at
-all. The caller's unit of work commits, before the client is answered.
+insert, and the passage row and its trace row go in together (one statement on PostgreSQL; a
+batch item in its own savepoint), so a passage lands whole or not at all. The caller's unit of
+work commits, before the client is answered; on PostgreSQL a unit that has begun no transaction
+when the insert comes (a single passage, its bridge's sensors cached) runs that one statement in
+autocommit, its own transaction, committed when it returns (two round trips fewer).
 
 Idempotency: the SHA-256 of a canonical form of the *validated* body (keys sorted, the time in
 UTC, defaults filled in, floats as parsed) is stored with the passage. The same

@@ -45,6 +45,9 @@ def test_a_copy_racing_an_uncommitted_first_copy_waits_and_then_replays_or_confl
     )
 
     session_a = factory()
+    # A transaction already begun (a read first, as in a batch): on PostgreSQL a unit holding
+    # nothing but the insert runs it alone in autocommit, committed as soon as it returns.
+    ingestion.registered_codes(session_a, bridge_id)
     outcome_a = ingestion.store_passage(session_a, bridge_id, first, now)  # inserted, not committed
     result: dict[str, object] = {}
 

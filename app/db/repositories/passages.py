@@ -11,6 +11,7 @@ first copy's transaction and then inserts nothing (PostgreSQL and SQLite both ha
 
 from __future__ import annotations
 
+import weakref
 from collections import defaultdict
 from collections.abc import Sequence
 from datetime import datetime
@@ -18,8 +19,10 @@ from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from psycopg.pq import TransactionStatus
 from sqlalchemy import Table, bindparam, insert, select
 from sqlalchemy.dialects import postgresql, sqlite
+from sqlalchemy.engine import Connection, Dialect
 from sqlalchemy.orm import Session
 
 from app.db import trace_codec
@@ -156,8 +159,8 @@ def insert_passage_if_new(
     trace = trace_columns(strain)
     connection = session.connection()
     if connection.dialect.name == "postgresql" and set(values) == _PASSAGE_VALUE_NAMES:
-        row = connection.execute(
-            _INSERT_PASSAGE_WITH_TRACE_PG,
+        row = _insert_passage_with_trace_pg_once(
+            connection,
             {
                 **values,
                 "trace_sensor_codes": list(sensor_codes),
@@ -165,7 +168,7 @@ def insert_passage_if_new(
                 "trace_step_microstrain": trace["step_microstrain"],
                 "trace_encoded": trace["strain_encoded"],
             },
-        ).scalar_one_or_none()
+        )
         return None if row is None else int(row)
     statement = _INSERT_PASSAGE[connection.dialect.name]
     passage_id = connection.execute(statement, values).scalar_one_or_none()
@@ -173,6 +176,47 @@ def insert_passage_if_new(
         return None
     connection.execute(_INSERT_TRACE, {"passage_id": passage_id, "sensor_codes": list(sensor_codes), **trace})
     return int(passage_id)
+
+
+#: `_INSERT_PASSAGE_WITH_TRACE_PG` compiled for each dialect (its JSON serializer is the engine's).
+_COMPILED_PG: weakref.WeakKeyDictionary[Dialect, Any] = weakref.WeakKeyDictionary()
+
+
+def _insert_passage_with_trace_pg_once(connection: Connection, params: dict[str, Any]) -> Any:
+    """Run the passage-and-trace statement; its first column (the new id) or None.
+
+    Run as SQLAlchemy would run it (the same SQL, the columns' own bind processing, errors
+    wrapped and broken connections invalidated by ``exec_driver_sql``), but compiled once rather
+    than looked up by a cache key built from the statement's whole tree on every call.
+
+    One round trip instead of three when the connection has no transaction open yet (the usual
+    case: the route's unit of work holds nothing but this statement, which writes both rows): it
+    runs in autocommit, which for ONE statement is the same atomic transaction without the
+    ``BEGIN`` and ``COMMIT`` round trips (its commit is done when it returns, so before the
+    client is answered; the unit of work's commit then has nothing to send). Inside a
+    transaction already begun (a batch item's savepoint, a lookup before) it runs in that one.
+    Measured with `bench/bench_ingest.py` (see the commit).
+    """
+    compiled = _COMPILED_PG.get(connection.dialect)
+    if compiled is None:
+        compiled = _COMPILED_PG[connection.dialect] = _INSERT_PASSAGE_WITH_TRACE_PG.compile(
+            dialect=connection.dialect
+        )
+    bound = compiled.construct_params(params)
+    for name, process in compiled._bind_processors.items():
+        bound[name] = process(bound[name])
+    driver = connection.connection.driver_connection
+    own = driver is not None and driver.info.transaction_status == TransactionStatus.IDLE
+    if own:
+        driver.autocommit = True  # type: ignore[union-attr]
+    try:
+        return connection.exec_driver_sql(compiled.string, bound).scalar_one_or_none()
+    finally:
+        if own:
+            if driver.info.transaction_status == TransactionStatus.IDLE:  # type: ignore[union-attr]
+                driver.autocommit = False  # type: ignore[union-attr]
+            else:  # a broken connection: it must never go back to the pool in autocommit
+                connection.invalidate()
 
 
 def get_passage(session: Session, passage_id: int) -> Passage | None:

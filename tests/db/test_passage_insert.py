@@ -1,0 +1,111 @@
+"""The passage-and-trace insert on PostgreSQL: one statement, committed alone or in the caller's
+transaction, and never a pooled connection left in autocommit."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+import pytest
+from sqlalchemy import Engine, func, select
+from sqlalchemy.exc import IntegrityError
+
+from app.db.engine import build_engine, session_factory, unit_of_work
+from app.db.models import Passage, PassageTrace
+from app.db.repositories import passages as repo
+from tests.factories import make_bridge
+
+CODES = ["A1", "A2"]
+
+
+@pytest.fixture
+def engine(postgres_url: str) -> Any:
+    engine = build_engine(postgres_url, pool_size=1)  # one connection: every unit reuses it
+    yield engine
+    engine.dispose()
+
+
+def _values(bridge_id: int, vendor_id: str) -> dict[str, Any]:
+    now = datetime.now(UTC)
+    return {
+        "bridge_id": bridge_id,
+        "vendor_passage_id": vendor_id,
+        "body_sha256": "0" * 64,
+        "measured_at": now,
+        "received_at": now,
+        "speed_m_s": 20.0,
+        "axle_weights_kn": [50.0, 60.0],
+        "axle_spacings_m": [4.0],
+        "sampling_rate_hz": 500.0,
+        "n_samples": 3,
+        "missing_sensors": [],
+        "temperature_c": None,
+        "lane": 1,
+        "multiple_presence": False,
+        "status": "queued",
+        "attempts": 0,
+    }
+
+
+TRACES = np.array([[1.0, 2.5, -3.0], [0.5, 0.25, 4.0]], dtype="<f4").tobytes()
+
+
+def _stored(engine: Engine) -> tuple[int, int]:
+    with unit_of_work(session_factory(engine), read_only=True) as session:
+        return (
+            session.scalar(select(func.count()).select_from(Passage)) or 0,
+            session.scalar(select(func.count()).select_from(PassageTrace)) or 0,
+        )
+
+
+def _pooled_autocommit(engine: Engine) -> bool:
+    with engine.connect() as connection:
+        return bool(connection.connection.driver_connection.autocommit)  # type: ignore[union-attr]
+
+
+def test_alone_in_its_unit_it_is_committed_by_itself_and_the_pool_stays_transactional(
+    engine: Engine,
+) -> None:
+    factory = session_factory(engine)
+    with unit_of_work(factory) as session:
+        bridge_id = make_bridge(session).id
+    with unit_of_work(factory) as session:
+        new_id = repo.insert_passage_if_new(session, _values(bridge_id, "p1"), CODES, TRACES)
+        assert new_id is not None
+        # One statement in autocommit: both rows are committed before the unit's commit.
+        assert _stored_elsewhere(engine) == (1, 1)
+    assert _stored(engine) == (1, 1)
+    assert not _pooled_autocommit(engine)
+    with unit_of_work(factory) as session:  # the same vendor id: nothing inserted, None
+        assert repo.insert_passage_if_new(session, _values(bridge_id, "p1"), CODES, TRACES) is None
+    assert _stored(engine) == (1, 1)
+
+
+def _stored_elsewhere(engine: Engine) -> tuple[int, int]:
+    # Another connection than the pool's one, which the unit holds.
+    other = build_engine(str(engine.url.render_as_string(hide_password=False)), pool_size=1)
+    try:
+        return _stored(other)
+    finally:
+        other.dispose()
+
+
+def test_inside_a_begun_transaction_it_is_part_of_it(engine: Engine) -> None:
+    factory = session_factory(engine)
+    with unit_of_work(factory) as session:
+        bridge_id = make_bridge(session).id
+    with pytest.raises(RuntimeError), unit_of_work(factory) as session:
+        repo.sensor_codes(session, bridge_id)  # a read first: the transaction has begun
+        assert repo.insert_passage_if_new(session, _values(bridge_id, "p2"), CODES, TRACES) is not None
+        raise RuntimeError("roll back")
+    assert _stored(engine) == (0, 0)
+    assert not _pooled_autocommit(engine)
+
+
+def test_a_failed_statement_leaves_the_connection_transactional(engine: Engine) -> None:
+    factory = session_factory(engine)
+    with pytest.raises(IntegrityError), unit_of_work(factory) as session:  # no such bridge
+        repo.insert_passage_if_new(session, _values(2_000_000, "p3"), CODES, TRACES)
+    assert not _pooled_autocommit(engine)
+    assert _stored(engine) == (0, 0)
