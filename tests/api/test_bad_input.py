@@ -235,3 +235,24 @@ def test_a_bridge_id_with_leading_zeros_is_the_bridge(
     assert response.status_code == 202, response.text
     assert response.json()["bridge_id"] == bridge["id"]
     assert count_rows(database_url) == (1, 1)
+
+
+def test_the_ingestion_routes_own_path_runs_every_dependency_it_declares():
+    """`_IngestRoute` calls the route's dependencies itself in the common case: a dependency
+    added to the route, its router or the app must be added there too, or it would be skipped."""
+    from fastapi.dependencies.models import Dependant
+
+    from app.api import passages
+    from app.api.access import authorize
+    from app.api.schemas.json_body import read_passage_json_body
+    from app.config import Settings
+    from app.main import create_app
+
+    def calls(dependant: Dependant) -> set[object]:
+        return {d.call for d in dependant.dependencies}.union(*(calls(d) for d in dependant.dependencies))
+
+    app = create_app(Settings(database_url="sqlite:///:memory:"))
+    (route,) = [r for r in passages.router.routes if isinstance(r, passages._IngestRoute)]
+    declared = calls(route.dependant) | {d.dependency for d in app.router.dependencies}
+    declared |= {d.dependency for d in passages.router.dependencies}
+    assert declared == {authorize, read_passage_json_body}
