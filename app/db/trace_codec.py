@@ -211,6 +211,24 @@ def encode_traces(
     return EncodedTraces(Q_DELTA_ZSTD_V1, step, data)
 
 
+def _join_planes(planes: NDArray[np.uint8]) -> NDArray[np.unsignedinteger]:
+    """Byte planes, shape (width, n), low byte first, back to n unsigned integers of that width.
+
+    Shifted and or-ed plane by plane, each a contiguous pass: the transposed copy that gathered
+    each value's bytes instead (``planes.T`` made contiguous) took 0.2 ms of the 0.4 ms that
+    decoding 15 x 2,000 samples of width 2 cost (bench/bench_worker.py's passages), as much as
+    the cumulative sum. The same integers either way.
+    """
+    width = planes.shape[0]
+    if width == 1:
+        return planes[0]
+    joined = planes[width - 1].astype(f"<u{width}")
+    for plane in planes[width - 2 :: -1]:
+        joined <<= 8
+        joined |= plane
+    return joined
+
+
 def decode_traces(
     data: bytes,
     encoding: str,
@@ -283,7 +301,7 @@ def decode_traces(
     # integers first took 3.5 MB, which evicted the worker's caches (the f1 step after the
     # decode ran at half speed). Exact: |q| < 2**52 (`encode_traces`), so every partial sum is an
     # integer float64 holds exactly, and q * step is the same product as from an int64 q.
-    zigzag = np.ascontiguousarray(planes.T).view(f"<u{width}").reshape(n)
+    zigzag = _join_planes(planes)
     sign = zigzag & 1
     np.negative(sign, out=sign)  # 0 or all ones, in the unsigned width
     delta = zigzag >> 1
