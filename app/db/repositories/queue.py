@@ -19,6 +19,7 @@ from sqlalchemy import (
     ColumnElement,
     Integer,
     Interval,
+    Select,
     String,
     Table,
     and_,
@@ -52,7 +53,8 @@ def _claimable(now: ColumnElement[datetime]) -> ColumnElement[bool]:
 
 def _orphaned(now: ColumnElement[datetime]) -> ColumnElement[bool]:
     """Claimed by a worker that stopped (killed, crashed, hung) before finishing."""
-    return and_(Passage.status == PassageStatus.PROCESSING, Passage.lease_expires_at < now)
+    p = cast_type(Table, Passage.__table__).c  # the table's columns: usable in a Core select too
+    return and_(p.status == PassageStatus.PROCESSING, p.lease_expires_at < now)
 
 
 def orphan_batch_size(session: Session, bridge_id: int | None) -> int | None:
@@ -64,14 +66,26 @@ def orphan_batch_size(session: Session, bridge_id: int | None) -> int | None:
     claimed alone is charged for it. Bisection needs log2(batch size) more stops before the
     culprit is alone; each healthy passage is charged at most once for a stop.
     """
-    now = func.now() if is_postgresql(session) else bindparam("now", utc_now(), type_=UTCDateTime())
-    query = select(Passage.claim_batch_size).where(_orphaned(now)).order_by(Passage.id).limit(1)
+    postgres = is_postgresql(session)
+    params: dict[str, Any] = {} if postgres else {"now": utc_now()}
     if bridge_id is not None:
-        query = query.where(Passage.bridge_id == bridge_id)
-    row = session.execute(query).first()
+        params["only_bridge_id"] = bridge_id
+    row = session.execute(_orphan_statement(postgres, bridge_id is not None), params).first()
     if row is None:
         return None
     return max(1, ((row[0] or 1) + 1) // 2)
+
+
+@functools.cache
+def _orphan_statement(postgres: bool, by_bridge: bool) -> Select[int | None]:
+    """`orphan_batch_size`'s query, built once: it runs before every claim, and building and
+    compiling it each time cost the worker more than the server took to run it."""
+    now: ColumnElement[datetime] = func.now() if postgres else bindparam("now", type_=UTCDateTime())
+    p = cast_type(Table, Passage.__table__).c
+    query = select(p.claim_batch_size).where(_orphaned(now)).order_by(p.id).limit(1)
+    if by_bridge:
+        query = query.where(p.bridge_id == bindparam("only_bridge_id", type_=Integer()))
+    return query
 
 
 def _out_of_attempts_sql() -> ColumnElement[str]:

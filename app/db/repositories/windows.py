@@ -8,6 +8,7 @@ by a holder of the window's row lock, which serialises its updates.
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -15,7 +16,19 @@ from datetime import UTC, datetime, timedelta
 from typing import Any, NamedTuple, cast
 
 import numpy as np
-from sqlalchemy import Integer, Table, bindparam, delete, func, literal_column, null, select, text, update
+from sqlalchemy import (
+    Integer,
+    Select,
+    Table,
+    bindparam,
+    delete,
+    func,
+    literal_column,
+    null,
+    select,
+    text,
+    update,
+)
 from sqlalchemy import cast as sql_cast
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
@@ -101,10 +114,18 @@ def share_bridges(
     that both held it in share mode would deadlock upgrading. Only batches holding passages
     of a bridge that is still estimating its f1 ask for it (its first few dozen passages).
     """
-    b = Bridge
-    postgres = is_postgresql(session)
-    version = literal_column("CAST(CAST(xmin AS text) AS bigint)") if postgres else null()
     rows = session.execute(
+        _share_bridges_statement(is_postgresql(session), exclusive), {"bridge_ids": sorted(set(bridge_ids))}
+    ).all()
+    return {row[0]: BridgeState(row[0], row[1], row[2], row[3], row[4], row[5]) for row in rows}
+
+
+@functools.cache
+def _share_bridges_statement(postgres: bool, exclusive: bool) -> Select[*tuple[Any, ...]]:
+    """`share_bridges`' statement, built once (every batch a worker writes runs it first)."""
+    b = cast(Table, Bridge.__table__).c
+    version = literal_column("CAST(CAST(xmin AS text) AS bigint)") if postgres else null()
+    return (
         select(
             b.id,
             b.active_baseline_id,
@@ -114,11 +135,10 @@ def share_bridges(
             b.f1_hz,
             *([ASYNC_COMMIT] if postgres else []),
         )
-        .where(b.id.in_(sorted(set(bridge_ids))))
+        .where(b.id.in_(bindparam("bridge_ids", expanding=True)))
         .order_by(b.id)
         .with_for_update(read=not exclusive, key_share=exclusive)
-    ).all()
-    return {row[0]: BridgeState(row[0], row[1], row[2], row[3], row[4], row[5]) for row in rows}
+    )
 
 
 def lock_bridge_and_windows(session: Session, bridge_id: int) -> list[datetime]:
