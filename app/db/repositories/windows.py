@@ -342,8 +342,17 @@ def accumulator_arrays(
         if not window_starts:
             empty = np.empty(0, dtype=np.int64)
             return AccumulatorArrays(empty, empty, empty, empty, np.empty(0))
-        pg_sql += " AND window_start = ANY(%(window_starts)s)"
-        params["window_starts"] = list(window_starts)
+        # The range as well as the list: with no statistics yet (a new table, or one analysed
+        # while empty) the planner would rather filter a list on the index's second column than
+        # search it, and read every window of the bridge (3 ms of the server's CPU a batch at
+        # 30 windows); a range on that column always bounds the index scan. Same rows.
+        pg_sql += (
+            " AND window_start = ANY(%(window_starts)s)"
+            " AND window_start BETWEEN %(first_window)s AND %(last_window)s"
+        )
+        params.update(
+            window_starts=list(window_starts), first_window=min(window_starts), last_window=max(window_starts)
+        )
         portable = portable.where(a.window_start.in_(list(window_starts)))
     window_us, sensor_id, velocity_bin, count, sum_daf = fetch_columns(
         session, pg_sql, portable, _ACCUMULATOR_KINDS, params
