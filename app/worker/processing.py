@@ -17,7 +17,7 @@ import numpy as np
 from app.analysis.f1 import REASON_FIT_FAILED, F1Estimate, estimate_f1, tail_start_index
 from app.analysis.passage import analyse_passage
 from app.db.models import PassageTrace
-from app.db.repositories.queue import ClaimedPassage
+from app.db.repositories.queue import ClaimedPassage, ClaimedTrace
 from app.services.damage_index import SensorLayout
 from app.services.processing import AnalysedPassage, Failure, HeldPassage, Result
 from app.services.windows import window_bounds
@@ -25,7 +25,7 @@ from app.services.windows import window_bounds
 logger = logging.getLogger(__name__)
 
 
-def decode_trace(trace: PassageTrace, n_samples: int) -> np.ndarray:
+def decode_trace(trace: PassageTrace | ClaimedTrace, n_samples: int) -> np.ndarray:
     """Raw traces back to (n_sensors, n_samples) in ``trace.sensor_codes`` order, microstrain.
 
     In the row's own encoding: float32 for legacy rows, float64 within half the row's

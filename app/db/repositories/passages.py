@@ -14,7 +14,7 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Sequence
 from datetime import datetime
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -24,6 +24,9 @@ from sqlalchemy.orm import Session
 
 from app.db import trace_codec
 from app.db.models import Passage, PassageDaf, PassageTrace, Sensor
+
+if TYPE_CHECKING:
+    from app.db.repositories.queue import ClaimedTrace
 
 # The encoding of new trace rows. Only the storage benchmark changes it (to F32LE, to
 # measure the legacy layout beside the compressed one in the same run).
@@ -125,7 +128,7 @@ def trace_columns(strain_microstrain: ArrayLike, encoding: str | None = None) ->
     }
 
 
-def decode_trace_row(trace: PassageTrace, n_samples: int) -> NDArray[np.floating]:
+def decode_trace_row(trace: PassageTrace | ClaimedTrace, n_samples: int) -> NDArray[np.floating]:
     """A trace row's strain, shape (len(trace.sensor_codes), n_samples), microstrain.
 
     float32 for legacy ``f32le`` rows, float64 for quantised ones (within half a step of

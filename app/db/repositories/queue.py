@@ -106,6 +106,22 @@ def _out_of_attempts_sql() -> ColumnElement[str]:
     return func.substr(expression, 1, 2000)
 
 
+@dataclass(frozen=True, slots=True)
+class ClaimedTrace:
+    """A claimed passage's trace row: the columns of `PassageTrace`, without an ORM instance.
+
+    Building the transient `PassageTrace` that stood here cost 15-20 us a passage, for an
+    object nothing adds to a session; `_claimed` fills every column of the table (a column
+    added there and not here fails the first claim).
+    """
+
+    passage_id: int
+    sensor_codes: list[str]
+    encoding: str
+    step_microstrain: float | None
+    strain_encoded: bytes
+
+
 @dataclass(frozen=True)
 class ClaimedPassage:
     """A claimed passage with what its analysis needs: its fields, its bridge's, its raw traces."""
@@ -124,7 +140,7 @@ class ClaimedPassage:
     velocity_bin_m_s: float
     window_s: int
     prefilter_cutoff_hz: float | None  # the bridge's, None: no pre-filter
-    trace: PassageTrace | None  # None: the raw traces are missing
+    trace: ClaimedTrace | PassageTrace | None  # None: the raw traces are missing
 
 
 _TRACE_COLUMNS = list(PassageTrace.__table__.c)
@@ -133,9 +149,8 @@ _TRACE_COLUMNS = list(PassageTrace.__table__.c)
 def _claimed(values: Mapping[Any, Any]) -> ClaimedPassage:
     trace = None
     if values["trace_passage_id"] is not None:
-        # A transient PassageTrace, built from every stored column, so that decoding
-        # stays in one function whatever the trace table holds.
-        trace = PassageTrace(**{c.key: values[f"trace_{c.key}"] for c in _TRACE_COLUMNS})
+        # Every stored column, so that decoding stays in one function whatever the table holds.
+        trace = ClaimedTrace(**{c.key: values[f"trace_{c.key}"] for c in _TRACE_COLUMNS})
     return ClaimedPassage(
         passage_id=values["id"],
         bridge_id=values["bridge_id"],
