@@ -234,7 +234,9 @@ class PassageDaf(Base):
         ForeignKey("passages.id", ondelete="CASCADE"),
         primary_key=True,
     )
-    sensor_id: Mapped[int] = mapped_column(ForeignKey("sensors.id", ondelete="CASCADE"), primary_key=True)
+    # No foreign key to sensors (migration 0015): a check per inserted row cost the worker a tenth of
+    # its CPU; the passage's key cascades, and sensors are only ever deleted with their bridge.
+    sensor_id: Mapped[int] = mapped_column(Integer, primary_key=True)
     daf: Mapped[float | None] = mapped_column(Float, nullable=True, doc="Null: no static response.")
 
 
@@ -288,7 +290,8 @@ class WindowAccumulator(Base):
     bridge_id: Mapped[int] = mapped_column(ForeignKey("bridges.id", ondelete="CASCADE"), primary_key=True)
     window_start: Mapped[datetime] = mapped_column(UTCDateTime, primary_key=True)
     vehicle_class: Mapped[str] = mapped_column(String(64), primary_key=True)
-    sensor_id: Mapped[int] = mapped_column(ForeignKey("sensors.id", ondelete="CASCADE"), primary_key=True)
+    # No foreign key to sensors, as for passage_dafs (migration 0015); the bridge's key cascades.
+    sensor_id: Mapped[int] = mapped_column(Integer, primary_key=True)
     velocity_bin: Mapped[int] = mapped_column(Integer, primary_key=True)
     count: Mapped[int] = mapped_column(Integer)
     sum_daf: Mapped[float] = mapped_column(Float)
