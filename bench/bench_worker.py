@@ -172,7 +172,8 @@ SEED = """
         status, attempts, processed_at, velocity_bin, vehicle_class, window_start, filter_span_samples)
     SELECT :bridge_id, 'seed-' || g, md5(g::text), m, m, v, '[]', '[]', 1000, 2000, '[]', false,
         'processed', 1, m, floor(v / 0.3)::int, '1+1+3', date_trunc('day', m), 235
-    FROM (SELECT g, TIMESTAMPTZ '2026-01-01 00:00:00+00' + (g % 2592000) * INTERVAL '1 second' AS m,
+    FROM (SELECT g, TIMESTAMPTZ '2026-01-01 00:00:00+00'
+                    + ((g * greatest(2592000 / :n, 1)) % 2592000) * INTERVAL '1 second' AS m,
                  12.0 + 13.0 * random() AS v
           FROM generate_series(1, :n) AS g) AS s;
     INSERT INTO passage_dafs (passage_id, sensor_id, daf)
