@@ -8,6 +8,7 @@ by a holder of the window's row lock, which serialises its updates.
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
@@ -122,10 +123,18 @@ def share_bridges(
     that both held it in share mode would deadlock upgrading. Only batches holding passages
     of a bridge that is still estimating its f1 ask for it (its first few dozen passages).
     """
-    b = Bridge
-    postgres = is_postgresql(session)
-    version = literal_column("CAST(CAST(xmin AS text) AS bigint)") if postgres else null()
     rows = session.execute(
+        _share_bridges_statement(is_postgresql(session), exclusive), {"bridge_ids": sorted(set(bridge_ids))}
+    ).all()
+    return {row[0]: BridgeState(row[0], row[1], row[2], row[3], row[4], row[5]) for row in rows}
+
+
+@functools.cache
+def _share_bridges_statement(postgres: bool, exclusive: bool) -> Select[*tuple[Any, ...]]:
+    """`share_bridges`' statement, built once (every batch a worker writes runs it first)."""
+    b = cast(Table, Bridge.__table__).c
+    version = literal_column("CAST(CAST(xmin AS text) AS bigint)") if postgres else null()
+    return (
         select(
             b.id,
             b.active_baseline_id,
@@ -135,11 +144,10 @@ def share_bridges(
             b.f1_hz,
             *([ASYNC_COMMIT] if postgres else []),
         )
-        .where(b.id.in_(sorted(set(bridge_ids))))
+        .where(b.id.in_(bindparam("bridge_ids", expanding=True)))
         .order_by(b.id)
         .with_for_update(read=not exclusive, key_share=exclusive)
-    ).all()
-    return {row[0]: BridgeState(row[0], row[1], row[2], row[3], row[4], row[5]) for row in rows}
+    )
 
 
 def lock_bridge_and_windows(session: Session, bridge_id: int) -> list[datetime]:
@@ -337,8 +345,17 @@ def accumulator_arrays(
         if not window_starts:
             empty = np.empty(0, dtype=np.int64)
             return AccumulatorArrays(empty, empty, empty, empty, np.empty(0))
-        pg_sql += " AND window_start = ANY(%(window_starts)s)"
-        params["window_starts"] = list(window_starts)
+        # The range as well as the list: with no statistics yet (a new table, or one analysed
+        # while empty) the planner would rather filter a list on the index's second column than
+        # search it, and read every window of the bridge (3 ms of the server's CPU a batch at
+        # 30 windows); a range on that column always bounds the index scan. Same rows.
+        pg_sql += (
+            " AND window_start = ANY(%(window_starts)s)"
+            " AND window_start BETWEEN %(first_window)s AND %(last_window)s"
+        )
+        params.update(
+            window_starts=list(window_starts), first_window=min(window_starts), last_window=max(window_starts)
+        )
         portable = portable.where(a.window_start.in_(list(window_starts)))
     window_us, sensor_id, velocity_bin, count, sum_daf = fetch_columns(
         session, pg_sql, portable, _ACCUMULATOR_KINDS, params
