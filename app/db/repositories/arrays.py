@@ -207,8 +207,21 @@ def fetch_column_chunks(
         parts.append(f"SELECT {i} AS part, packed FROM ({part}) AS p{i}(packed)")
     raw = session.connection().connection.driver_connection
     with raw.cursor() as cursor:  # type: ignore[union-attr]
+        # The leader only gathers: a part it ran itself would hold back the parts its workers
+        # finished meanwhile (activation of 365 windows, 9 runs alternating at load 1: 185 ms
+        # median with the leader gathering only, 214 ms with it reading too). For this query
+        # only; the setting is local to the transaction anyway.
+        cursor.execute(_LEADER_GATHERS_ONLY)
+        previous = cursor.fetchone()[0]
         for i, data in cursor.stream(" UNION ALL ".join(parts), bound, binary=True):
             yield i, _parse_packed(_packed_bytes((data,)), kinds)
+        cursor.execute("SELECT set_config('parallel_leader_participation', %s, true)", (previous,))
+
+
+_LEADER_GATHERS_ONLY = (
+    "SELECT current_setting('parallel_leader_participation'),"
+    " set_config('parallel_leader_participation', 'off', true)"
+)
 
 
 def _packed_sql(pg_sql: str, kinds: Sequence[str]) -> str:
