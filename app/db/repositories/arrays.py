@@ -238,7 +238,8 @@ def _packed_bytes(row: Any) -> bytes:
 
 
 def _rows_as_columns(rows: Sequence[Any], kinds: Sequence[str]) -> list[np.ndarray]:
-    if not rows:
-        return [np.empty(0, dtype=_KINDS[k][3]) for k in kinds]
-    table = np.array(rows, dtype=np.float64)
-    return [table[:, i].astype(_KINDS[k][3]) for i, k in enumerate(kinds)]
+    # A structured array, converted in C and exact: through one float64 table, integers past
+    # 2^53 (a 64-bit cell key) would round.
+    record = np.dtype([(f"c{i}", _KINDS[kind][3]) for i, kind in enumerate(kinds)])
+    table = np.array([tuple(row) for row in rows], dtype=record)
+    return [np.ascontiguousarray(table[f"c{i}"]) for i in range(len(kinds))]
