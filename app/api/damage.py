@@ -68,29 +68,29 @@ def _windows_json(page: views.WindowPage) -> bytes:
 
 
 def _windows_csv(bridge_id: int, page: views.WindowPage) -> Response:
-    groups = sorted({g for w in page.windows for g in (w.di_by_group_percent or {})})
+    groups = sorted({g for w in page.windows for g in (w["di_by_group_percent"] or {})})
     columns = ["window_start", "window_end", "di_percent", *(f"di_{g}_percent" for g in groups)]
     columns += ["n_passages", "n_bins", "n_cells", "coverage", "baseline_id"]
     columns += ["f1_hz", "f1_standard_error_hz", "f1_count", "mean_temperature_c"]
     columns += ["di_noise_floor_percent", "damage_score", "damage_score_p_value", "damage_score_threshold"]
     rows = [
         [
-            w.window_start,
-            w.window_end,
-            w.di_percent,
-            *((w.di_by_group_percent or {}).get(g) for g in groups),
-            w.n_passages,
-            w.n_bins,
-            w.n_cells,
-            w.coverage,
-            w.baseline_id,
-            w.f1_hz,
-            w.f1_standard_error_hz,
-            w.f1_count,
-            w.mean_temperature_c,
-            w.di_noise_floor_percent,
-            w.damage_score,
-            w.damage_score_p_value,
+            w["window_start"],
+            w["window_end"],
+            w["di_percent"],
+            *((w["di_by_group_percent"] or {}).get(g) for g in groups),
+            w["n_passages"],
+            w["n_bins"],
+            w["n_cells"],
+            w["coverage"],
+            w["baseline_id"],
+            w["f1_hz"],
+            w["f1_standard_error_hz"],
+            w["f1_count"],
+            w["mean_temperature_c"],
+            w["di_noise_floor_percent"],
+            w["damage_score"],
+            w["damage_score_p_value"],
             page.damage_score_threshold,
         ]
         for w in page.windows

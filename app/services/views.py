@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime
+from typing import TypedDict
 
 import numpy as np
 from sqlalchemy.orm import Session
@@ -88,9 +89,12 @@ class BaselineDetailView(BaselineSummary):
     bins: list[BaselineBinView]
 
 
-@dataclass(frozen=True, slots=True)
-class WindowView:
-    """One stored DI window as the API shows it: stored values plus those derived from sums."""
+class WindowView(TypedDict):
+    """One stored DI window as the API shows it: stored values plus those derived from sums.
+
+    A typed dict, not a dataclass: a page is a year of windows, and a frozen dataclass cost five
+    times a dict to build and orjson two and a half times as much to encode (bench_damage_index).
+    """
 
     window_start: datetime
     window_end: datetime
@@ -119,26 +123,26 @@ def window_view(
     damage_score_threshold: float | None,
 ) -> WindowView:
     """A stored window with its mean temperature derived from its sums, and its f1 (`window_views`)."""
-    return WindowView(
-        window_start=row.window_start,
-        window_end=row.window_end,
-        di_percent=row.di_percent,
-        di_by_group_percent=row.di_by_group_percent or {},
-        n_passages=row.n_passages,
-        n_bins=row.n_bins,
-        n_cells=row.n_cells,
-        coverage=row.coverage,
-        baseline_id=row.baseline_id,
-        f1_hz=f1_hz,
-        f1_standard_error_hz=f1_standard_error_hz,
-        f1_count=row.f1_count or 0,
-        mean_temperature_c=mean_from_sums(row.temperature_count or 0, row.temperature_sum_c or 0.0),
-        di_noise_floor_percent=row.di_noise_floor_percent,
-        damage_score=row.damage_score,
-        damage_score_p_value=row.damage_score_p_value,
-        damage_score_threshold=damage_score_threshold,
-        damage_score_by_group=row.damage_score_by_group or {},
-    )
+    return {
+        "window_start": row.window_start,
+        "window_end": row.window_end,
+        "di_percent": row.di_percent,
+        "di_by_group_percent": row.di_by_group_percent or {},
+        "n_passages": row.n_passages,
+        "n_bins": row.n_bins,
+        "n_cells": row.n_cells,
+        "coverage": row.coverage,
+        "baseline_id": row.baseline_id,
+        "f1_hz": f1_hz,
+        "f1_standard_error_hz": f1_standard_error_hz,
+        "f1_count": row.f1_count or 0,
+        "mean_temperature_c": mean_from_sums(row.temperature_count or 0, row.temperature_sum_c or 0.0),
+        "di_noise_floor_percent": row.di_noise_floor_percent,
+        "damage_score": row.damage_score,
+        "damage_score_p_value": row.damage_score_p_value,
+        "damage_score_threshold": damage_score_threshold,
+        "damage_score_by_group": row.damage_score_by_group or {},
+    }
 
 
 def window_views(rows: Sequence[StoredWindow], damage_score_threshold: float | None) -> list[WindowView]:

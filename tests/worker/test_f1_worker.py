@@ -8,7 +8,6 @@ scratch on the passages each window holds.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict
 from datetime import datetime, timedelta
 
 import numpy as np
@@ -102,9 +101,9 @@ def test_worker_stores_the_modal_f1_of_a_simulated_crossing_with_a_tail(
             else:
                 assert passage.f1_standard_error_hz < 0.003 * modal_f1_hz
         (window,) = _windows(session, bridge_id).values()
-    assert window.f1_count == 3
-    assert window.f1_hz == pytest.approx(modal_f1_hz, rel=0.002)  # dominated by the quiet passage
-    assert window.mean_temperature_c == pytest.approx(9.0)
+    assert window["f1_count"] == 3
+    assert window["f1_hz"] == pytest.approx(modal_f1_hz, rel=0.002)  # dominated by the quiet passage
+    assert window["mean_temperature_c"] == pytest.approx(9.0)
 
 
 def test_a_passage_without_a_tail_stores_no_f1_and_its_reason(factory, database_url: str) -> None:
@@ -121,14 +120,14 @@ def test_a_passage_without_a_tail_stores_no_f1_and_its_reason(factory, database_
         window = session.scalars(select(DamageWindow).where(DamageWindow.bridge_id == bridge_id)).one()
         assert window.f1_count == 0 and window.f1_sum_weight_per_hz2 == 0.0
         (read,) = _windows(session, bridge_id).values()
-    assert read.f1_hz is None and read.f1_standard_error_hz is None and read.f1_count == 0
-    assert read.mean_temperature_c is None  # the factory's passages state no temperature
+    assert read["f1_hz"] is None and read["f1_standard_error_hz"] is None and read["f1_count"] == 0
+    assert read["mean_temperature_c"] is None  # the factory's passages state no temperature
 
 
 def _windows(session: Session, bridge_id: int) -> dict[datetime, WindowView]:
     """The windows as the API shows them (f1 derived from the stored sums)."""
     rows = windows_between(session, bridge_id, None, None, limit=10_000)
-    return {view.window_start: view for view in window_views(rows, damage_score_threshold=None)}
+    return {view["window_start"]: view for view in window_views(rows, damage_score_threshold=None)}
 
 
 def test_window_f1_equals_the_aggregate_from_scratch_and_survives_reprocessing(
@@ -174,21 +173,21 @@ def test_window_f1_equals_the_aggregate_from_scratch_and_survives_reprocessing(
                 np.array([p.f1_standard_error_hz for p in with_f1], dtype=float),
                 rejection_sigmas=1e9,
             )
-            assert window.f1_count == scratch.count == len(with_f1)
-            assert window.f1_hz == pytest.approx(scratch.f1_hz, rel=1e-12)
-            assert window.f1_standard_error_hz == pytest.approx(scratch.standard_error_hz, rel=1e-9)
+            assert window["f1_count"] == scratch.count == len(with_f1)
+            assert window["f1_hz"] == pytest.approx(scratch.f1_hz, rel=1e-12)
+            assert window["f1_standard_error_hz"] == pytest.approx(scratch.standard_error_hz, rel=1e-9)
             temperatures = [p.temperature_c for p in counted if p.temperature_c is not None]
-            assert window.mean_temperature_c == pytest.approx(float(np.mean(temperatures)), rel=1e-12)
+            assert window["mean_temperature_c"] == pytest.approx(float(np.mean(temperatures)), rel=1e-12)
             # The synthetic bridge's f1 (4.24 Hz), with a daily standard error well under 0.1 %.
-            assert window.f1_hz is not None and window.f1_standard_error_hz is not None
-            assert window.f1_hz == pytest.approx(4.24, rel=0.002)
-            assert window.f1_standard_error_hz < 0.001 * window.f1_hz
-        before = {start: asdict(w) for start, w in windows.items()}
+            assert window["f1_hz"] is not None and window["f1_standard_error_hz"] is not None
+            assert window["f1_hz"] == pytest.approx(4.24, rel=0.002)
+            assert window["f1_standard_error_hz"] < 0.001 * window["f1_hz"]
+        before = {start: dict(w) for start, w in windows.items()}
 
     report = reprocess_bridge(factory, settings, bridge_id, progress=False)
     assert report.ok and report.processed == 40
     with unit_of_work(factory) as session:
-        after = {start: asdict(w) for start, w in _windows(session, bridge_id).items()}
+        after = {start: dict(w) for start, w in _windows(session, bridge_id).items()}
     assert after.keys() == before.keys()
     for start in before:
         for key in ("f1_hz", "f1_standard_error_hz", "mean_temperature_c"):
