@@ -154,6 +154,7 @@ class WindowCells:
 def window_cells(
     layout: SensorLayout, window_starts: Sequence[datetime], accumulators: AccumulatorArrays
 ) -> WindowCells:
+    """The accumulator rows of ``window_starts`` and the bridge's sensors, by window and sensor row."""
     acc = accumulators
     starts_us = np.array([(s - _EPOCH) // _US for s in window_starts], dtype=np.int64)
     order = np.argsort(starts_us)
@@ -161,7 +162,10 @@ def window_cells(
     pos = np.clip(np.searchsorted(sorted_us, acc.window_start_us), 0, max(len(sorted_us) - 1, 0))
     rows = layout.rows(acc.sensor_id)
     keep = (rows >= 0) & (acc.count > 0)
-    keep &= sorted_us[pos] == acc.window_start_us if len(sorted_us) else False
+    if len(sorted_us):
+        keep &= sorted_us[pos] == acc.window_start_us
+    else:
+        keep[:] = False
     return WindowCells(
         len(window_starts),
         order[pos[keep]],

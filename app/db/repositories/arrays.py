@@ -191,7 +191,7 @@ def fetch_column_chunks(
     Append: each part's aggregate in one process), so the parts come in any order; and the
     server goes on with the next parts while the caller works on one, so the read and the
     computation on it overlap instead of following each other. ``pg_sql`` names its
-    parameters as ``%(name)s``; each part's get a suffix of their own.
+    parameters as ``%(name)s``; each part's parameters get the suffix ``_<position>``.
     """
     if not is_postgresql(session):
         for i, portable in enumerate(portables):
@@ -201,7 +201,7 @@ def fetch_column_chunks(
     parts, bound = [], {}
     for i, chunk_params in enumerate(params):
         part = packed
-        for name in sorted(chunk_params, key=len, reverse=True):  # 'first' before 'f'
+        for name in chunk_params:
             part = part.replace(f"%({name})s", f"%({name}_{i})s")
             bound[f"{name}_{i}"] = chunk_params[name]
         parts.append(f"SELECT {i} AS part, packed FROM ({part}) AS p{i}(packed)")
