@@ -92,8 +92,8 @@ class BaselineDetailView(BaselineSummary):
 class WindowView(TypedDict):
     """One stored DI window as the API shows it: stored values plus those derived from sums.
 
-    A typed dict, not a dataclass: a page is a year of windows, and a frozen dataclass cost five
-    times a dict to build and orjson two and a half times as much to encode (bench_damage_index).
+    A typed dict, not a dataclass: a page is a year of windows, and a frozen dataclass costs
+    more than a dict both to build and for orjson to encode.
     """
 
     window_start: datetime

@@ -11,6 +11,7 @@ cursor and numpy converts the list of tuples in C.
 from __future__ import annotations
 
 import struct
+import weakref
 from collections.abc import Iterator, Mapping, Sequence
 from typing import Any, ClassVar
 
@@ -19,7 +20,9 @@ import psycopg
 from psycopg.adapt import Dumper
 from psycopg.pq import Format
 from sqlalchemy import Executable, Select
+from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import Session
+from sqlalchemy.sql import ClauseElement
 
 # Column kinds: PostgreSQL type, its binary send function, big-endian wire dtype,
 # dtype handed back.
@@ -99,15 +102,23 @@ for _class, _oid in ((Float8Array, 1022), (Int4Array, 1007), (Int8Array, 1016)):
 # --- rows with large binary columns ----------------------------------------------------
 
 
-_COMPILED: dict[tuple[int, str], tuple[Select[Any], Any]] = {}
+_COMPILED: weakref.WeakKeyDictionary[Dialect, dict[int, tuple[ClauseElement, Any]]] = (
+    weakref.WeakKeyDictionary()
+)
 
 
-def _compiled(stmt: Select[Any], dialect: Any) -> Any:
-    # Compiled once per statement: callers pass statements they build once.
-    key = (id(stmt), dialect.name)
-    if key not in _COMPILED:
-        _COMPILED[key] = (stmt, stmt.compile(dialect=dialect))
-    return _COMPILED[key][1]
+def compiled_once(stmt: ClauseElement, dialect: Dialect) -> Any:
+    """``stmt`` compiled for ``dialect``, the first time only: for statements built once.
+
+    Per dialect object, not per dialect name: its bind processors carry the engine's own
+    settings (the JSON serializer). SQLAlchemy's own cache would build a key from the whole
+    statement tree on every run instead.
+    """
+    per_statement = _COMPILED.setdefault(dialect, {})
+    entry = per_statement.get(id(stmt))
+    if entry is None:  # the statement is kept with it, so its id is never reused
+        entry = per_statement[id(stmt)] = (stmt, stmt.compile(dialect=dialect))
+    return entry[1]
 
 
 def fetch_rows_binary(session: Session, stmt: Select[Any], params: Mapping[str, Any]) -> list[dict[str, Any]]:
@@ -120,7 +131,7 @@ def fetch_rows_binary(session: Session, stmt: Select[Any], params: Mapping[str, 
     statement is compiled once, so build it once (its ``bindparam`` values come in ``params``).
     """
     dialect = session.get_bind().dialect
-    compiled = _compiled(stmt, dialect)
+    compiled = compiled_once(stmt, dialect)
     raw = session.connection().connection.driver_connection
     with raw.cursor() as cursor:  # type: ignore[union-attr]
         cursor.execute(compiled.string, compiled.construct_params(dict(params)), binary=True)
@@ -208,9 +219,9 @@ def fetch_column_chunks(
     raw = session.connection().connection.driver_connection
     with raw.cursor() as cursor:  # type: ignore[union-attr]
         # The leader only gathers: a part it ran itself would hold back the parts its workers
-        # finished meanwhile (activation of 365 windows, 9 runs alternating at load 1: 185 ms
-        # median with the leader gathering only, 214 ms with it reading too). For this query
-        # only; the setting is local to the transaction anyway.
+        # finished meanwhile (bench_damage_index's activation: 205.6 and 206.4 ms with the
+        # leader reading too, 175.8 and 196.0 ms with it gathering only). For this query only;
+        # the setting is local to the transaction anyway.
         cursor.execute(_LEADER_GATHERS_ONLY)
         previous = cursor.fetchone()[0]
         for i, data in cursor.stream(" UNION ALL ".join(parts), bound, binary=True):

@@ -11,7 +11,6 @@ first copy's transaction and then inserts nothing (PostgreSQL and SQLite both ha
 
 from __future__ import annotations
 
-import weakref
 from collections import defaultdict
 from collections.abc import Sequence
 from datetime import datetime
@@ -22,11 +21,12 @@ from numpy.typing import ArrayLike, NDArray
 from psycopg.pq import TransactionStatus
 from sqlalchemy import Table, bindparam, insert, select
 from sqlalchemy.dialects import postgresql, sqlite
-from sqlalchemy.engine import Connection, Dialect
+from sqlalchemy.engine import Connection
 from sqlalchemy.orm import Session
 
 from app.db import trace_codec
 from app.db.models import Passage, PassageDaf, PassageTrace, Sensor
+from app.db.repositories.arrays import compiled_once
 
 if TYPE_CHECKING:
     from app.db.repositories.queue import ClaimedTrace
@@ -181,10 +181,6 @@ def insert_passage_if_new(
     return int(passage_id)
 
 
-#: `_INSERT_PASSAGE_WITH_TRACE_PG` compiled for each dialect (its JSON serializer is the engine's).
-_COMPILED_PG: weakref.WeakKeyDictionary[Dialect, Any] = weakref.WeakKeyDictionary()
-
-
 def _insert_passage_with_trace_pg_once(connection: Connection, params: dict[str, Any]) -> Any:
     """Run the passage-and-trace statement; its first column (the new id) or None.
 
@@ -200,11 +196,7 @@ def _insert_passage_with_trace_pg_once(connection: Connection, params: dict[str,
     transaction already begun (a batch item's savepoint, a lookup before) it runs in that one.
     Measured with `bench/bench_ingest.py` (see the commit).
     """
-    compiled = _COMPILED_PG.get(connection.dialect)
-    if compiled is None:
-        compiled = _COMPILED_PG[connection.dialect] = _INSERT_PASSAGE_WITH_TRACE_PG.compile(
-            dialect=connection.dialect
-        )
+    compiled = compiled_once(_INSERT_PASSAGE_WITH_TRACE_PG, connection.dialect)
     bound = compiled.construct_params(params)
     for name, process in compiled._bind_processors.items():
         bound[name] = process(bound[name])

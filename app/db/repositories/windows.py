@@ -322,7 +322,8 @@ class AccumulatorArrays:
 
 # A cell's sensor and bin travel as one int8 key (sensor_id * 2^32 + velocity_bin): one value
 # fewer to pack per row, and packing is most of what the server spends on a year's read
-# (EXPLAIN ANALYZE of the packed read, 8 runs: 150 ms against 175 ms for the two int4 values).
+# (bench_damage_index's activation: 175.8 and 196.0 ms with two int4 values, 131.1 and 122.0
+# ms with the key).
 _CELL_KEY_SHIFT = 2**32
 _ACCUMULATORS_PG = (
     "SELECT CAST(window_start AS timestamptz),"
@@ -652,8 +653,8 @@ class StoredWindow(NamedTuple):
 
 
 _JSON_FIELDS = frozenset({"di_by_group_percent", "damage_score_by_group"})
-# The JSON columns come as text and orjson parses them: through the driver's JSON loader each
-# value cost about five times as much (a year's page holds 730 of them).
+# The JSON columns come as text and orjson parses them: the driver's JSON loader costs more per
+# value, through its own Python layers (a year's page holds 730 of them).
 _STORED_WINDOW_COLUMNS = tuple(
     sql_cast(column, Text) if name in _JSON_FIELDS else column
     for name in StoredWindow._fields
