@@ -37,10 +37,10 @@ from sqlalchemy import insert, text
 
 from app.db.engine import build_engine, session_factory, unit_of_work
 from app.db.migrate import upgrade_to_head
-from app.db.models import Baseline, BaselineBin, Bridge, DamageWindow, WindowAccumulator
+from app.db.models import Baseline, Bridge, DamageWindow, WindowAccumulator
 from app.services.baselines import activate_baseline
 from app.services.damage_index import refresh_windows
-from tests.factories import make_bridge
+from tests.factories import add_active_baseline, make_bridge
 
 TARGET_MS = 10.0
 TARGET_ACTIVATION_MS = 200.0
@@ -65,33 +65,7 @@ def load_year(factory) -> int:  # type: ignore[no-untyped-def]
     now = datetime.now(UTC)
     with unit_of_work(factory) as session:
         bridge = make_bridge(session, min_passages_per_bin=3)
-        baseline = Baseline(
-            bridge_id=bridge.id,
-            name="healthy",
-            period_start=T0,
-            period_end=T0 + timedelta(days=30),
-            vehicle_class="1+1+3",
-            n_passages=3000,
-            created_at=now,
-        )
-        session.add(baseline)
-        session.flush()
-        session.execute(
-            insert(BaselineBin),
-            [
-                {
-                    "baseline_id": baseline.id,
-                    "sensor_id": s.id,
-                    "velocity_bin": 40 + b,
-                    "count": 20,
-                    "mean_daf": 1.1 + 0.05 * np.sin(b / 3),
-                    "std_daf": 0.02,
-                }
-                for s in bridge.sensors
-                for b in range(N_BINS)
-            ],
-        )
-        bridge.active_baseline_id = baseline.id
+        add_active_baseline(session, bridge, T0, lambda b: 1.1 + 0.05 * np.sin(b / 3), n_bins=N_BINS)
         windows, cells = [], []
         for day in range(N_WINDOWS):
             start = T0 + timedelta(days=day)

@@ -34,8 +34,6 @@ from app.db.engine import build_engine, session_factory, unit_of_work
 from app.db.models import (
     AlertEvent,
     AlertRule,
-    Baseline,
-    BaselineBin,
     DamageWindow,
     PassageDaf,
     PassageTrace,
@@ -44,7 +42,7 @@ from app.db.models import (
 from app.db.repositories.passages import trace_columns
 from app.main import create_app
 from app.services.damage_index import refresh_windows
-from tests.factories import make_bridge
+from tests.factories import add_active_baseline, make_bridge
 from tests.synthetic import synthetic_passage
 
 TARGET_MS = 300.0
@@ -83,33 +81,9 @@ def seed(factory, now: datetime) -> tuple[int, int, int]:  # type: ignore[no-unt
     t0 = first_day(now)
     with unit_of_work(factory) as session:
         bridge = make_bridge(session, "Bench bridge", min_passages_per_bin=3)
-        baseline = Baseline(
-            bridge_id=bridge.id,
-            name="healthy",
-            period_start=t0,
-            period_end=t0 + timedelta(days=30),
-            vehicle_class="1+1+3",
-            n_passages=3000,
-            created_at=now,
+        baseline = add_active_baseline(
+            session, bridge, t0, lambda b: 1.1 + 0.05 * np.sin(b / 3), n_bins=N_BINS
         )
-        session.add(baseline)
-        session.flush()
-        session.execute(
-            insert(BaselineBin),
-            [
-                {
-                    "baseline_id": baseline.id,
-                    "sensor_id": s.id,
-                    "velocity_bin": 40 + b,
-                    "count": 20,
-                    "mean_daf": 1.1 + 0.05 * np.sin(b / 3),
-                    "std_daf": 0.02,
-                }
-                for s in bridge.sensors
-                for b in range(N_BINS)
-            ],
-        )
-        bridge.active_baseline_id = baseline.id
         windows, cells = [], []
         for day in range(N_WINDOWS):
             start = t0 + timedelta(days=day)

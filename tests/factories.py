@@ -7,12 +7,14 @@ the API's own tests check that ingestion stores exactly this shape.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
 
 import numpy as np
+from sqlalchemy import insert
 from sqlalchemy.orm import Session
 
-from app.db.models import Bridge, Passage, PassageTrace, Sensor
+from app.db.models import Baseline, BaselineBin, Bridge, Passage, PassageTrace, Sensor
 from app.db.repositories import passages as passages_repo
 from tests import synthetic
 
@@ -43,6 +45,53 @@ def make_bridge(session: Session, name: str = "Synthetic bridge", **overrides: o
     session.add(bridge)
     session.flush()
     return bridge
+
+
+def add_active_baseline(
+    session: Session,
+    bridge: Bridge,
+    period_start: datetime,
+    mean_daf_of_bin: Callable[[int], float],
+    *,
+    n_bins: int,
+    first_bin: int = 40,
+    count: int = 20,
+    std_daf: float = 0.02,
+    n_passages: int = 3000,
+) -> Baseline:
+    """A 30-day '1+1+3' baseline with bins ``first_bin ..`` for every sensor, made the active one.
+
+    The bins are written directly (``mean_daf_of_bin(i)`` for the i-th), without the passages
+    that would have built them: for tests and benches of what reads a baseline.
+    """
+    baseline = Baseline(
+        bridge_id=bridge.id,
+        name="healthy",
+        period_start=period_start,
+        period_end=period_start + timedelta(days=30),
+        vehicle_class="1+1+3",
+        n_passages=n_passages,
+        created_at=datetime.now(UTC),
+    )
+    session.add(baseline)
+    session.flush()
+    session.execute(
+        insert(BaselineBin),
+        [
+            {
+                "baseline_id": baseline.id,
+                "sensor_id": s.id,
+                "velocity_bin": first_bin + b,
+                "count": count,
+                "mean_daf": mean_daf_of_bin(b),
+                "std_daf": std_daf,
+            }
+            for s in bridge.sensors
+            for b in range(n_bins)
+        ],
+    )
+    bridge.active_baseline_id = baseline.id
+    return baseline
 
 
 def make_passage(

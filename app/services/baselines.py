@@ -236,5 +236,4 @@ def activate_baseline(session: Session, bridge: Bridge, baseline: Baseline, now:
         baseline.id,
         window_starts,
         now,
-        every_window=True,  # the locks cover all the bridge's windows
     )

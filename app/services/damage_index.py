@@ -348,19 +348,19 @@ def _computed_in_chunks(
 ) -> WindowDi:
     """`_computed` over consecutive runs of ``starts`` (sorted), each read by its start range.
 
-    A window's DI and score depend on its own accumulators only, so the runs are independent;
-    a range may hold accumulators of windows not asked for, which `window_cells` leaves out.
+    A window's DI and score depend on its own accumulators only, so the runs are independent
+    and are taken in the order they arrive (each entry carries its window's start); a range may
+    hold accumulators of windows not asked for, which `window_cells` leaves out.
     """
     n_chunks = math.ceil(len(starts) / CHUNK_WINDOWS)
     chunks = [
         starts[i * len(starts) // n_chunks : (i + 1) * len(starts) // n_chunks] for i in range(n_chunks)
     ]
     ranges = [(chunk[0], chunk[-1]) for chunk in chunks]
-    computed = {
-        i: _computed(layout, rules, bins, chunks[i], accumulators)
+    parts = [
+        _computed(layout, rules, bins, chunks[i], accumulators)
         for i, accumulators in accumulator_array_chunks(session, bridge_id, bins.vehicle_class, ranges)
-    }
-    parts = [computed[i] for i in range(n_chunks)]
+    ]
     return WindowDi(*(list(chain.from_iterable(getattr(p, f.name) for p in parts)) for f in fields(WindowDi)))
 
 
@@ -374,16 +374,13 @@ def recompute_windows(
     now: datetime,
     *,
     bins: BinArrays | None = None,
-    every_window: bool = False,
 ) -> dict[datetime, float | None]:
     """Recompute and store the DI of the given windows; return it per window start.
 
     The caller holds the window locks (worker) or the bridge lock (activation), and
     passes the active baseline (``bins``: its bins when already at hand). Two queries
-    (the accumulators, and the bins unless given) and one bulk UPDATE. ``every_window``
-    says ``window_starts`` are all the bridge's windows: the accumulators are then read
-    without a filter on their windows (a year's 365 starts tested per row cost the
-    server a sixth more than the scan).
+    (the accumulators, and the bins unless given) and one bulk UPDATE; many windows are read in
+    chunks (`_computed_in_chunks`).
     """
     starts = sorted(set(window_starts))
     if not starts:
@@ -397,14 +394,12 @@ def recompute_windows(
     if len(starts) >= 2 * CHUNK_WINDOWS:
         stored = _computed_in_chunks(session, bridge_id, layout, rules, bins, starts)
     else:
-        accumulators = accumulator_arrays(
-            session, bridge_id, bins.vehicle_class, None if every_window else starts
-        )
+        accumulators = accumulator_arrays(session, bridge_id, bins.vehicle_class, starts)
         stored = _computed(layout, rules, bins, starts, accumulators)
     store_window_di(session, bridge_id, baseline_id, stored, now)
     # In the same transaction as the windows: a crash cannot lose a state change.
     on_windows_changed(session, bridge_id, starts, now)
-    return dict(zip(starts, stored.di_percent, strict=True))
+    return dict(zip(stored.window_start, stored.di_percent, strict=True))
 
 
 def refresh_windows(
@@ -427,7 +422,6 @@ def refresh_windows(
         active_baseline_id(session, bridge.id),
         starts,
         now,
-        every_window=window_starts is None,
     )
 
 

@@ -1,8 +1,9 @@
 """An activation recomputed in chunks of windows stores what one pass over all of them stores.
 
-Many windows are read in consecutive start ranges (on PostgreSQL, all the ranges' queries sent
-at once); a range also holds accumulators of windows that were not asked for, and of another
-vehicle class, which must change nothing.
+Many windows are read in consecutive start ranges (on PostgreSQL one query, its parts possibly
+run by parallel workers and handed over in any order: the test also hands them over reversed);
+a range also holds accumulators of windows that were not asked for, and of another vehicle
+class, which must change nothing.
 """
 
 from __future__ import annotations
@@ -14,11 +15,11 @@ import pytest
 from sqlalchemy import insert, text
 
 from app.db.engine import build_engine, session_factory, unit_of_work
-from app.db.models import Baseline, BaselineBin, Bridge, DamageWindow, WindowAccumulator
+from app.db.models import Baseline, Bridge, DamageWindow, WindowAccumulator
 from app.db.repositories.windows import StoredWindow, windows_between
 from app.services import damage_index
 from app.services.baselines import activate_baseline
-from tests.factories import make_bridge
+from tests.factories import add_active_baseline, make_bridge
 
 T0 = datetime(2026, 3, 1, tzinfo=UTC)
 N_WINDOWS = 11
@@ -30,31 +31,14 @@ def _load(session) -> int:  # type: ignore[no-untyped-def]
     rng = np.random.default_rng(5)
     now = datetime.now(UTC)
     bridge = make_bridge(session, min_passages_per_bin=2)
-    baseline = Baseline(
-        bridge_id=bridge.id,
-        name="healthy",
-        period_start=T0 - timedelta(days=30),
-        period_end=T0,
-        vehicle_class=CLASS,
+    add_active_baseline(
+        session,
+        bridge,
+        T0 - timedelta(days=30),
+        lambda b: 1.1 + 0.01 * b,
+        n_bins=N_BINS,
+        count=10,
         n_passages=600,
-        created_at=now,
-    )
-    session.add(baseline)
-    session.flush()
-    session.execute(
-        insert(BaselineBin),
-        [
-            {
-                "baseline_id": baseline.id,
-                "sensor_id": s.id,
-                "velocity_bin": 40 + b,
-                "count": 10,
-                "mean_daf": 1.1 + 0.01 * b,
-                "std_daf": 0.02,
-            }
-            for s in bridge.sensors
-            for b in range(N_BINS)
-        ],
     )
     days = [d for d in range(N_WINDOWS + 1) if d != 6]  # day 6 has accumulators but no window
     session.execute(
@@ -93,7 +77,6 @@ def _load(session) -> int:  # type: ignore[no-untyped-def]
                         }
                     )
     session.execute(insert(WindowAccumulator), cells)
-    bridge.active_baseline_id = baseline.id
     return bridge.id
 
 
@@ -114,11 +97,22 @@ def _activated(factory, bridge_id: int) -> list[StoredWindow]:  # type: ignore[n
         bridge = session.get(Bridge, bridge_id)
         activate_baseline(session, bridge, session.get(Baseline, bridge.active_baseline_id), T0)
         stored = windows_between(session, bridge_id, None, None, 1000)
+        # A refresh of every window returns each one's DI, whatever order the chunks came in.
+        returned = damage_index.refresh_windows(session, bridge, None, T0)
+        assert returned == {w.window_start: w.di_percent for w in stored}
         session.rollback()
     return stored
 
 
-def test_chunks_store_what_one_pass_stores(database_url: str, monkeypatch: pytest.MonkeyPatch) -> None:
+def _in_reverse(read):  # type: ignore[no-untyped-def]
+    """The chunks handed over last first, as parallel workers may finish them."""
+    return lambda *args: reversed(list(read(*args)))
+
+
+@pytest.mark.parametrize("arrival", ["as read", "reversed"])
+def test_chunks_store_what_one_pass_stores(
+    database_url: str, monkeypatch: pytest.MonkeyPatch, arrival: str
+) -> None:
     engine = build_engine(database_url)
     factory = session_factory(engine)
     try:
@@ -126,6 +120,9 @@ def test_chunks_store_what_one_pass_stores(database_url: str, monkeypatch: pytes
             bridge_id = _load(session)
         one_pass = _activated(factory, bridge_id)
         monkeypatch.setattr(damage_index, "CHUNK_WINDOWS", 2)  # 11 windows: chunks of 2 or 3
+        if arrival == "reversed":
+            chunks = damage_index.accumulator_array_chunks
+            monkeypatch.setattr(damage_index, "accumulator_array_chunks", _in_reverse(chunks))
         chunked = _activated(factory, bridge_id)
     finally:
         engine.dispose()
