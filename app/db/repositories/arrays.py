@@ -121,6 +121,33 @@ def compiled_once(stmt: ClauseElement, dialect: Dialect) -> Any:
     return entry[1]
 
 
+def bound_params(compiled: Any, params: Mapping[str, Any]) -> dict[str, Any]:
+    """A compiled statement's parameters from ``params``, through its columns' bind processing
+    (what a session would send: a `UTCDateTime` in UTC, a JSON value as text)."""
+    bound = compiled.construct_params(dict(params))
+    for name, process in compiled._bind_processors.items():
+        if name in bound:
+            bound[name] = process(bound[name])
+    return dict(bound)
+
+
+def fetch_tuples_binary(
+    session: Session, stmt: Select[Any], params: Mapping[str, Any]
+) -> list[tuple[Any, ...]]:
+    """Rows of a PostgreSQL SELECT fetched in binary format, as the driver hands them over.
+
+    No result processing: for columns whose driver values are already what the caller needs
+    (numbers, text; timestamps in the session's UTC), where SQLAlchemy's per-value processing and
+    the text protocol's parsing would cost more than the rest of the work. The statement is
+    compiled once, so build it once (its ``bindparam`` values come in ``params``).
+    """
+    compiled = compiled_once(stmt, session.get_bind().dialect)
+    raw = session.connection().connection.driver_connection
+    with raw.cursor(binary=True) as cursor:  # type: ignore[union-attr]
+        cursor.execute(compiled.string, bound_params(compiled, params))
+        return cursor.fetchall()
+
+
 def fetch_rows_binary(session: Session, stmt: Select[Any], params: Mapping[str, Any]) -> list[dict[str, Any]]:
     """Rows of a PostgreSQL SELECT fetched in binary format, as dicts by column name.
 

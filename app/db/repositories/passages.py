@@ -26,7 +26,7 @@ from sqlalchemy.orm import Session
 
 from app.db import trace_codec
 from app.db.models import Passage, PassageDaf, PassageTrace, Sensor
-from app.db.repositories.arrays import compiled_once
+from app.db.repositories.arrays import bound_params, compiled_once
 
 if TYPE_CHECKING:
     from app.db.repositories.queue import ClaimedTrace
@@ -197,9 +197,7 @@ def _insert_passage_with_trace_pg_once(connection: Connection, params: dict[str,
     Measured with `bench/bench_ingest.py` (see the commit).
     """
     compiled = compiled_once(_INSERT_PASSAGE_WITH_TRACE_PG, connection.dialect)
-    bound = compiled.construct_params(params)
-    for name, process in compiled._bind_processors.items():
-        bound[name] = process(bound[name])
+    bound = bound_params(compiled, params)
     driver = connection.connection.driver_connection
     own = driver is not None and driver.info.transaction_status == TransactionStatus.IDLE
     if own:

@@ -35,6 +35,7 @@ from sqlalchemy import cast as sql_cast
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
+from app.db.base import UTCDateTime
 from app.db.models import Bridge, DamageWindow, WindowAccumulator
 from app.db.repositories.arrays import (
     Float8Array,
@@ -42,6 +43,7 @@ from app.db.repositories.arrays import (
     Int8Array,
     fetch_column_chunks,
     fetch_columns,
+    fetch_tuples_binary,
     is_postgresql,
 )
 
@@ -671,11 +673,6 @@ def _stored_window(row: Sequence[Any]) -> StoredWindow:
     return StoredWindow._make(values)
 
 
-_STORED_WINDOW_SELECT_PG = "SELECT " + ", ".join(
-    f"CAST({name} AS text)" if name in _JSON_FIELDS else name for name in StoredWindow._fields
-)
-
-
 def windows_between(
     session: Session,
     bridge_id: int,
@@ -692,39 +689,26 @@ def windows_between(
     On PostgreSQL the rows come in the binary protocol straight from the driver: SQLAlchemy's
     per-value result processing and the text protocol's parsing were half of what was left.
     """
-    if is_postgresql(session):
-        return _windows_between_pg(session, bridge_id, start, end, limit, from_start)
-    stmt = select(*_STORED_WINDOW_COLUMNS).where(DamageWindow.bridge_id == bridge_id)
-    if start is not None:
-        stmt = stmt.where(
-            DamageWindow.window_start >= start if from_start else DamageWindow.window_end > start
-        )
-    if end is not None:
-        stmt = stmt.where(DamageWindow.window_start < end)
-    rows = session.execute(stmt.order_by(DamageWindow.window_start).limit(limit))
-    return [_stored_window(row) for row in rows]
-
-
-def _windows_between_pg(
-    session: Session,
-    bridge_id: int,
-    start: datetime | None,
-    end: datetime | None,
-    limit: int,
-    from_start: bool,
-) -> list[StoredWindow]:
-    sql = _STORED_WINDOW_SELECT_PG + " FROM damage_windows WHERE bridge_id = %(bridge_id)s"
-    if start is not None:
-        sql += " AND window_start >= %(start)s" if from_start else " AND window_end > %(start)s"
-    if end is not None:
-        sql += " AND window_start < %(end)s"
-    sql += " ORDER BY window_start LIMIT %(limit)s"
+    stmt = _windows_statement(start is not None, from_start, end is not None)
     params = {"bridge_id": bridge_id, "start": start, "end": end, "limit": limit}
-    raw = session.connection().connection.driver_connection
-    with raw.cursor(binary=True) as cursor:  # type: ignore[union-attr]
-        cursor.execute(sql, params)
-        rows = cursor.fetchall()
+    if is_postgresql(session):
+        rows: Sequence[Sequence[Any]] = fetch_tuples_binary(session, stmt, params)
+    else:
+        rows = session.execute(stmt, params).all()
     return [_stored_window(row) for row in rows]
+
+
+@functools.cache
+def _windows_statement(has_start: bool, from_start: bool, has_end: bool) -> Select[Any]:
+    """`windows_between`'s query for the bounds given, built once."""
+    w = DamageWindow
+    stmt = select(*_STORED_WINDOW_COLUMNS).where(w.bridge_id == bindparam("bridge_id"))
+    if has_start:
+        start = bindparam("start", type_=UTCDateTime())
+        stmt = stmt.where(w.window_start >= start if from_start else w.window_end > start)
+    if has_end:
+        stmt = stmt.where(w.window_start < bindparam("end", type_=UTCDateTime()))
+    return stmt.order_by(w.window_start).limit(bindparam("limit", type_=Integer()))
 
 
 def delete_derived_windows(session: Session, bridge_id: int) -> None:
