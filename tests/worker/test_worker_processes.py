@@ -10,7 +10,7 @@ import time
 from datetime import timedelta
 
 import pytest
-from sqlalchemy import func, select
+from sqlalchemy import func, select, text
 
 from app.config import Settings
 from app.db.engine import build_engine, session_factory, unit_of_work
@@ -96,11 +96,30 @@ def test_worker_killed_mid_batch_loses_nothing_and_counts_nothing_twice(database
     engine.dispose()
 
 
+def _other_connections(engine) -> int:  # type: ignore[no-untyped-def]
+    with engine.connect() as connection:
+        return int(
+            connection.scalar(
+                text(
+                    "SELECT count(*) FROM pg_stat_activity"
+                    " WHERE datname = current_database() AND pid <> pg_backend_pid()"
+                )
+            )
+        )
+
+
 def test_two_workers_on_postgresql_process_each_passage_exactly_once(postgres_url: str) -> None:
     n = 500
-    engine, factory = seed_passages(postgres_url, n)
+    # Both workers polling before the passages exist: a worker started a second later than the
+    # other could otherwise find the queue already drained (500 passages take about a second).
     workers = [start_worker(postgres_url, SHM_LOG_LEVEL="INFO") for _ in range(2)]
     try:
+        probe = build_engine(postgres_url)
+        try:
+            assert wait_for(lambda: _other_connections(probe) >= 2, 60), "the workers did not connect"
+        finally:
+            probe.dispose()
+        engine, factory = seed_passages(postgres_url, n)
         done = wait_for(lambda: status_counts(factory).get("processed", 0) == n, 120)
     finally:
         for process in workers:
