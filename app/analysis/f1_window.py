@@ -30,7 +30,14 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["F1Sums", "f1_from_sum_columns", "f1_from_sums", "f1_sums", "mean_from_sums"]
+__all__ = [
+    "F1Sums",
+    "f1_from_sum_columns",
+    "f1_from_sums",
+    "f1_sums",
+    "mean_from_sum_columns",
+    "mean_from_sums",
+]
 
 
 class F1Sums(NamedTuple):
@@ -149,3 +156,12 @@ def mean_from_sums(count: int, total: float) -> float | None:
     (11.5, None)
     """
     return total / count if count > 0 else None
+
+
+def mean_from_sum_columns(counts: Sequence[int], totals: Sequence[float]) -> list[float | None]:
+    """`mean_from_sums` of many windows, from the columns of their sums.
+
+    >>> mean_from_sum_columns([4, 0], [46.0, 0.0])
+    [11.5, None]
+    """
+    return [mean_from_sums(count, total) for count, total in zip(counts, totals, strict=True)]

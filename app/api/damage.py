@@ -38,8 +38,7 @@ def damage_index(
     """Stored DI windows overlapping [start, end), oldest first, with the baseline used;
     ``format=csv`` or ``Accept: text/csv`` for CSV (``X-Next-Cursor`` when more follow)."""
     check_period(start, end)
-    bridge = require_bridge(session, bridge_id, with_sensors=False)
-    page = views.damage_index_page(session, bridge, start, end, cursor, limit)
+    page = views.damage_index_page(session, bridge_id, start, end, cursor, limit)
     if wants_csv(request, format):
         return _windows_csv(bridge_id, page)
     return Response(_windows_json(page), media_type="application/json")

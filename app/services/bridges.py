@@ -22,7 +22,7 @@ from app.analysis.f1_bridge import (
 )
 from app.clock import utc_now
 from app.config import Settings
-from app.db.models import Bridge, F1Source, Sensor
+from app.db.models import Baseline, Bridge, F1Source, Sensor
 from app.db.repositories import bridges as repo
 from app.errors import Conflict, ExistingResource, InvalidInput, NotFound, field_error
 
@@ -303,6 +303,14 @@ def require_bridge(session: Session, bridge_id: int, *, with_sensors: bool = Tru
     if bridge is None:
         raise NotFound(f"No bridge with id {bridge_id}.")
     return bridge
+
+
+def require_bridge_with_active_baseline(session: Session, bridge_id: int) -> tuple[Bridge, Baseline | None]:
+    """The bridge, without its sensors, and its active baseline, in one query; or `NotFound`."""
+    found = repo.get_bridge_with_active_baseline(session, bridge_id)
+    if found is None:
+        raise NotFound(f"No bridge with id {bridge_id}.")
+    return found
 
 
 def list_bridges(

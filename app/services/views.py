@@ -6,10 +6,10 @@ API's field names, so that a response model reads them directly.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import itertools
 from dataclasses import dataclass
 from datetime import datetime
-from typing import TypedDict
+from typing import TypedDict, cast
 
 import numpy as np
 from sqlalchemy.orm import Session
@@ -18,11 +18,12 @@ from app.alerts.indicators import false_alarm_probability_of, score_threshold_of
 from app.analysis.binning import bin_bounds_m_s
 from app.analysis.damage_index import mean_and_std_from_sums
 from app.analysis.damage_score import MIN_PSEUDO_WINDOWS
-from app.analysis.f1_window import f1_from_sum_columns, mean_from_sums
+from app.analysis.f1_window import f1_from_sum_columns, mean_from_sum_columns
 from app.db.models import Baseline, Bridge
 from app.db.repositories.baselines import baseline_bins, baselines_after, count_bins, get_baseline
-from app.db.repositories.windows import StoredWindow, most_frequent_class, pattern_sums, windows_between
+from app.db.repositories.windows import StoredWindows, most_frequent_class, pattern_sums, windows_between
 from app.errors import NotFound
+from app.services.bridges import require_bridge_with_active_baseline
 
 
 @dataclass(frozen=True)
@@ -116,46 +117,46 @@ class WindowView(TypedDict):
     damage_score_by_group: dict[str, float | None]
 
 
-def window_view(
-    row: StoredWindow,
-    f1_hz: float | None,
-    f1_standard_error_hz: float | None,
-    damage_score_threshold: float | None,
-) -> WindowView:
-    """A stored window with its mean temperature derived from its sums, and its f1 (`window_views`)."""
-    return {
-        "window_start": row.window_start,
-        "window_end": row.window_end,
-        "di_percent": row.di_percent,
-        "di_by_group_percent": row.di_by_group_percent or {},
-        "n_passages": row.n_passages,
-        "n_bins": row.n_bins,
-        "n_cells": row.n_cells,
-        "coverage": row.coverage,
-        "baseline_id": row.baseline_id,
-        "f1_hz": f1_hz,
-        "f1_standard_error_hz": f1_standard_error_hz,
-        "f1_count": row.f1_count or 0,
-        "mean_temperature_c": mean_from_sums(row.temperature_count or 0, row.temperature_sum_c or 0.0),
-        "di_noise_floor_percent": row.di_noise_floor_percent,
-        "damage_score": row.damage_score,
-        "damage_score_p_value": row.damage_score_p_value,
-        "damage_score_threshold": damage_score_threshold,
-        "damage_score_by_group": row.damage_score_by_group or {},
-    }
+_WINDOW_VIEW_FIELDS = tuple(WindowView.__annotations__)
 
 
-def window_views(rows: Sequence[StoredWindow], damage_score_threshold: float | None) -> list[WindowView]:
-    """The windows' views, their f1 and standard error derived from the sums in one pass."""
+def window_views(windows: StoredWindows, damage_score_threshold: float | None) -> list[WindowView]:
+    """The windows' views: their stored values, and their f1, standard error and mean
+    temperature derived from the sums, column-wise.
+
+    Each view is made by zipping the columns in `WindowView`'s field order: a page is a
+    year of windows, and a dict display per window reading a row's fields by name cost as
+    much as the rest of the page's Python work.
+    """
     f1_hz, f1_standard_error_hz = f1_from_sum_columns(
-        [row.f1_count or 0 for row in rows],
-        [row.f1_sum_weight_per_hz2 or 0.0 for row in rows],
-        [row.f1_sum_weighted_per_hz or 0.0 for row in rows],
-        [row.f1_sum_weighted_sq or 0.0 for row in rows],
+        windows.f1_count,
+        windows.f1_sum_weight_per_hz2,
+        windows.f1_sum_weighted_per_hz,
+        windows.f1_sum_weighted_sq,
+    )
+    columns_in_view_order = (
+        windows.window_start,
+        windows.window_end,
+        windows.di_percent,
+        [groups or {} for groups in windows.di_by_group_percent],
+        windows.n_passages,
+        windows.n_bins,
+        windows.n_cells,
+        windows.coverage,
+        windows.baseline_id,
+        f1_hz,
+        f1_standard_error_hz,
+        windows.f1_count,
+        mean_from_sum_columns(windows.temperature_count, windows.temperature_sum_c),
+        windows.di_noise_floor_percent,
+        windows.damage_score,
+        windows.damage_score_p_value,
+        itertools.repeat(damage_score_threshold, windows.n_windows),
+        [groups or {} for groups in windows.damage_score_by_group],
     )
     return [
-        window_view(row, f, se, damage_score_threshold)
-        for row, f, se in zip(rows, f1_hz, f1_standard_error_hz, strict=True)
+        cast(WindowView, dict(zip(_WINDOW_VIEW_FIELDS, values, strict=True)))
+        for values in zip(*columns_in_view_order, strict=True)
     ]
 
 
@@ -259,19 +260,19 @@ def active_baseline(session: Session, bridge: Bridge) -> Baseline | None:
 
 def damage_index_page(
     session: Session,
-    bridge: Bridge,
+    bridge_id: int,
     start: datetime | None,
     end: datetime | None,
     cursor: datetime | None,
     limit: int,
 ) -> WindowPage:
     """Stored windows overlapping [start, end), oldest first; ``cursor`` resumes a listing."""
+    bridge, baseline = require_bridge_with_active_baseline(session, bridge_id)
     if cursor is None:
-        rows = windows_between(session, bridge.id, start, end, limit + 1)
+        windows = windows_between(session, bridge.id, start, end, limit + 1)
     else:  # a cursor is the start of the first window not yet returned
         first = cursor if start is None else max(cursor, start)
-        rows = windows_between(session, bridge.id, first, end, limit + 1, from_start=True)
-    baseline = active_baseline(session, bridge)
+        windows = windows_between(session, bridge.id, first, end, limit + 1, from_start=True)
     threshold = score_threshold_of(baseline, bridge.window_s)
     return WindowPage(
         bridge_id=bridge.id,
@@ -279,8 +280,8 @@ def damage_index_page(
         damage_score_threshold=threshold,
         min_passages_per_bin=bridge.min_passages_per_bin,
         min_dynamic_increment=bridge.min_dynamic_increment,
-        windows=window_views(rows[:limit], threshold),
-        next_start=rows[limit].window_start if len(rows) > limit else None,
+        windows=window_views(windows.first(limit), threshold),
+        next_start=windows.window_start[limit] if windows.n_windows > limit else None,
     )
 
 

@@ -16,7 +16,7 @@ from sqlalchemy import insert, text
 
 from app.db.engine import build_engine, session_factory, unit_of_work
 from app.db.models import Baseline, Bridge, DamageWindow, WindowAccumulator
-from app.db.repositories.windows import StoredWindow, windows_between
+from app.db.repositories.windows import StoredWindows, windows_between
 from app.services import damage_index
 from app.services.baselines import activate_baseline
 from tests.factories import add_active_baseline, make_bridge
@@ -89,7 +89,7 @@ CHEAP_PARALLEL = (
 )
 
 
-def _activated(factory, bridge_id: int) -> list[StoredWindow]:  # type: ignore[no-untyped-def]
+def _activated(factory, bridge_id: int) -> StoredWindows:  # type: ignore[no-untyped-def]
     with factory() as session:
         if session.get_bind().dialect.name == "postgresql":
             for setting in CHEAP_PARALLEL:
@@ -99,7 +99,7 @@ def _activated(factory, bridge_id: int) -> list[StoredWindow]:  # type: ignore[n
         stored = windows_between(session, bridge_id, None, None, 1000)
         # A refresh of every window returns each one's DI, whatever order the chunks came in.
         returned = damage_index.refresh_windows(session, bridge, None, T0)
-        assert returned == {w.window_start: w.di_percent for w in stored}
+        assert returned == dict(zip(stored.window_start, stored.di_percent, strict=True))
         session.rollback()
     return stored
 
@@ -126,13 +126,13 @@ def test_chunks_store_what_one_pass_stores(
         chunked = _activated(factory, bridge_id)
     finally:
         engine.dispose()
-    assert len(one_pass) == N_WINDOWS
-    assert all(w.di_percent is not None and w.damage_score is not None for w in one_pass)
-    for whole, part in zip(one_pass, chunked, strict=True):
-        assert part._replace(
-            di_percent=None, di_noise_floor_percent=None, damage_score=None, damage_score_p_value=None
-        ) == whole._replace(
-            di_percent=None, di_noise_floor_percent=None, damage_score=None, damage_score_p_value=None
-        )
-        for name in ("di_percent", "di_noise_floor_percent", "damage_score", "damage_score_p_value"):
-            assert getattr(part, name) == pytest.approx(getattr(whole, name), rel=1e-12), name
+    assert one_pass.n_windows == N_WINDOWS
+    assert all(di is not None for di in one_pass.di_percent)
+    assert all(score is not None for score in one_pass.damage_score)
+    recomputed = ("di_percent", "di_noise_floor_percent", "damage_score", "damage_score_p_value")
+    for name in StoredWindows._fields:
+        whole, part = getattr(one_pass, name), getattr(chunked, name)
+        if name in recomputed:
+            assert part == pytest.approx(whole, rel=1e-12), name
+        else:
+            assert part == whole, name

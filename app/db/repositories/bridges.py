@@ -8,7 +8,7 @@ from typing import Any, cast
 from sqlalchemy import CursorResult, and_, func, select, update
 from sqlalchemy.orm import Session, lazyload
 
-from app.db.models import Bridge, F1Source, Passage, PassageStatus, Sensor
+from app.db.models import Baseline, Bridge, F1Source, Passage, PassageStatus, Sensor
 
 
 def add_bridge(session: Session, bridge: Bridge, sensors: list[Sensor]) -> Bridge:
@@ -23,6 +23,19 @@ def get_bridge(session: Session, bridge_id: int, *, with_sensors: bool = True) -
     """The bridge; without ``with_sensors`` its sensors load only if read (one query fewer)."""
     options = () if with_sensors else (lazyload(Bridge.sensors),)
     return session.get(Bridge, bridge_id, options=options)
+
+
+def get_bridge_with_active_baseline(
+    session: Session, bridge_id: int
+) -> tuple[Bridge, Baseline | None] | None:
+    """The bridge (its sensors load only if read) and its active baseline, in one query."""
+    row = session.execute(
+        select(Bridge, Baseline)
+        .outerjoin(Baseline, Baseline.id == Bridge.active_baseline_id)
+        .where(Bridge.id == bridge_id)
+        .options(lazyload(Bridge.sensors))
+    ).one_or_none()
+    return None if row is None else (row[0], row[1])
 
 
 def get_bridge_by_name(session: Session, name: str) -> Bridge | None:

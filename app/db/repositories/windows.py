@@ -18,6 +18,7 @@ from typing import Any, NamedTuple, cast
 import numpy as np
 import orjson
 from sqlalchemy import (
+    ColumnElement,
     Integer,
     Select,
     Table,
@@ -626,51 +627,79 @@ def window_starts_of(session: Session, bridge_id: int) -> list[datetime]:
     )
 
 
-class StoredWindow(NamedTuple):
-    """The stored columns of a window that its API view reads.
+class StoredWindows(NamedTuple):
+    """The stored columns of a run of windows that their API views read: one sequence per
+    column, oldest window first.
 
-    A named tuple, not the result row: SQLAlchemy's row attribute access (by key lookup)
-    cost more than everything else done per window of a year's page.
+    Columns, not a row object per window: a page is a year of windows, and the view derives
+    its f1 and mean temperature column-wise (`app.services.views.window_views`). The f1 and
+    temperature sums read 0 where a window predates them (null in the table).
     """
 
-    window_start: datetime
-    window_end: datetime
-    di_percent: float | None
-    di_by_group_percent: dict[str, float | None] | None
-    n_passages: int
-    n_bins: int
-    n_cells: int
-    coverage: float | None
-    baseline_id: int | None
-    di_noise_floor_percent: float | None
-    damage_score: float | None
-    damage_score_p_value: float | None
-    damage_score_by_group: dict[str, float | None] | None
-    f1_count: int | None
-    f1_sum_weight_per_hz2: float | None
-    f1_sum_weighted_per_hz: float | None
-    f1_sum_weighted_sq: float | None
-    temperature_count: int | None
-    temperature_sum_c: float | None
+    window_start: Sequence[datetime]
+    window_end: Sequence[datetime]
+    di_percent: Sequence[float | None]
+    di_by_group_percent: Sequence[dict[str, float | None] | None]
+    n_passages: Sequence[int]
+    n_bins: Sequence[int]
+    n_cells: Sequence[int]
+    coverage: Sequence[float | None]
+    baseline_id: Sequence[int | None]
+    di_noise_floor_percent: Sequence[float | None]
+    damage_score: Sequence[float | None]
+    damage_score_p_value: Sequence[float | None]
+    damage_score_by_group: Sequence[dict[str, float | None] | None]
+    f1_count: Sequence[int]
+    f1_sum_weight_per_hz2: Sequence[float]
+    f1_sum_weighted_per_hz: Sequence[float]
+    f1_sum_weighted_sq: Sequence[float]
+    temperature_count: Sequence[int]
+    temperature_sum_c: Sequence[float]
+
+    @property
+    def n_windows(self) -> int:
+        return len(self.window_start)
+
+    def first(self, n: int) -> StoredWindows:
+        """The first ``n`` windows."""
+        return StoredWindows._make(column[:n] for column in self)
 
 
 _JSON_FIELDS = frozenset({"di_by_group_percent", "damage_score_by_group"})
-# The JSON columns come as text and orjson parses them: the driver's JSON loader costs more per
-# value, through its own Python layers (a year's page holds 730 of them).
-_STORED_WINDOW_COLUMNS = tuple(
-    sql_cast(column, Text) if name in _JSON_FIELDS else column
-    for name in StoredWindow._fields
-    for column in (cast(Table, DamageWindow.__table__).c[name],)
+_SUM_FIELDS = frozenset(
+    {
+        "f1_count",
+        "f1_sum_weight_per_hz2",
+        "f1_sum_weighted_per_hz",
+        "f1_sum_weighted_sq",
+        "temperature_count",
+        "temperature_sum_c",
+    }
 )
-_JSON_INDEXES = tuple(i for i, name in enumerate(StoredWindow._fields) if name in _JSON_FIELDS)
 
 
-def _stored_window(row: Sequence[Any]) -> StoredWindow:
-    values = list(row)
+def _stored_window_column(name: str) -> ColumnElement[Any]:
+    # The JSON columns come as text and orjson parses them: the driver's JSON loader costs more
+    # per value, through its own Python layers (a year's page holds 730 of them).
+    column = cast(Table, DamageWindow.__table__).c[name]
+    if name in _JSON_FIELDS:
+        return sql_cast(column, Text).label(name)
+    if name in _SUM_FIELDS:
+        return func.coalesce(column, 0).label(name)
+    return column
+
+
+_STORED_WINDOW_COLUMNS = tuple(_stored_window_column(name) for name in StoredWindows._fields)
+_JSON_INDEXES = tuple(i for i, name in enumerate(StoredWindows._fields) if name in _JSON_FIELDS)
+
+
+def _stored_windows(rows: Sequence[Sequence[Any]]) -> StoredWindows:
+    if not rows:
+        return StoredWindows._make(() for _ in StoredWindows._fields)
+    columns: list[Sequence[Any]] = list(zip(*rows, strict=True))
     for i in _JSON_INDEXES:
-        if values[i] is not None:
-            values[i] = orjson.loads(values[i])
-    return StoredWindow._make(values)
+        columns[i] = [None if text is None else orjson.loads(text) for text in columns[i]]
+    return StoredWindows._make(columns)
 
 
 def windows_between(
@@ -681,7 +710,7 @@ def windows_between(
     limit: int,
     *,
     from_start: bool = False,
-) -> list[StoredWindow]:
+) -> StoredWindows:
     """Windows overlapping [start, end) by start; with ``from_start``, those starting at or after ``start``.
 
     The columns a view needs, not ORM objects: a page is up to a year of windows, and
@@ -695,7 +724,7 @@ def windows_between(
         rows: Sequence[Sequence[Any]] = fetch_tuples_binary(session, stmt, params)
     else:
         rows = session.execute(stmt, params).all()
-    return [_stored_window(row) for row in rows]
+    return _stored_windows(rows)
 
 
 @functools.cache
@@ -720,7 +749,7 @@ __all__ = [
     "AccumulatorArrays",
     "BridgeState",
     "CellArrays",
-    "StoredWindow",
+    "StoredWindows",
     "WindowDi",
     "WindowF1Sums",
     "accumulator_array_chunks",
