@@ -4,7 +4,8 @@ Prints the median CPU per passage (15 gauges x 2,000 samples at 1 kHz, 10 Hz cut
 scipy.signal.sosfiltfilt with a cached design (the baseline), `lowpass_zero_phase` (the same
 steps with the initial state cached too; equal bit for bit, `tests/analysis/test_prefilter.py`),
 one `sosfilt` pass (the floor: a zero-phase filter needs two), and `analyse_passage` with and
-without the filter, with the 1-minute load average. Target (issue 8 brief): under ~0.1 ms.
+without the filter, with the 1-minute load average. Issue 8 sets no target for the filter's
+cost; this shows what it is and how close it comes to one `sosfilt` pass.
 Run: .venv/bin/python bench/bench_prefilter.py
 """
 
@@ -71,7 +72,7 @@ def main() -> None:
     )
     for label, ms in figures:
         print(f"  {label:<48} {ms:7.3f} ms CPU/passage")
-    print(f"  filter's share of the analysis: +{figures[4][1] - figures[3][1]:.3f} ms (target < 0.1 ms)")
+    print(f"  filter's share of the analysis: +{figures[4][1] - figures[3][1]:.3f} ms")
 
 
 if __name__ == "__main__":

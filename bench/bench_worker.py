@@ -13,7 +13,7 @@ windows' DI, then measures, in one run:
   bulk SQL into the same windows), for the cost's growth with stored data;
 * the single worker and the analysis alone with the bridge's pre-filter set
   (``--prefilter-cutoff-hz``, default 10 Hz, the study's choice) beside the same without it,
-  for the cost of the zero-phase low-pass (target: under 0.1 ms CPU per passage).
+  for the cost of the zero-phase low-pass (issue 8 sets it no target).
 
 CPU is this process's (or the worker processes') plus the PostgreSQL backends' serving
 them (read from /proc; the server runs on this machine), so it does not depend on how
@@ -218,13 +218,14 @@ def run_in_process(engine: Engine, admin: Engine, database: str, url: str, n: in
     return n / elapsed, (client + server) / n
 
 
-def _worker_process(url: str, go, results) -> None:  # type: ignore[no-untyped-def]
+def _worker_process(url: str, ready, go, results) -> None:  # type: ignore[no-untyped-def]
     engine = build_engine(url)
     factory = session_factory(engine)
     worker = Worker(factory, Settings(database_url=url, worker_batch_size=BATCH, worker_max_batch_size=BATCH))
     with engine.connect() as connection:  # the pool's one connection: the worker reuses it
         pid = connection.scalar(text("SELECT pg_backend_pid()"))
     server_before = backend_cpu_s(pid)
+    ready.put(pid)
     go.wait()
     cpu = time.process_time()
     processed = worker.drain()
@@ -237,11 +238,16 @@ def run_processes(engine: Engine, url: str, n: int, n_workers: int) -> tuple[flo
     """``n_workers`` worker processes started together: (passages/s, CPU s per passage)."""
     reset(engine)
     context = mp.get_context("spawn")
-    go, results = context.Event(), context.Queue()
-    workers = [context.Process(target=_worker_process, args=(url, go, results)) for _ in range(n_workers)]
+    ready, go, results = context.Queue(), context.Event(), context.Queue()
+    workers = [
+        context.Process(target=_worker_process, args=(url, ready, go, results)) for _ in range(n_workers)
+    ]
     for process in workers:
         process.start()
-    time.sleep(3.0)  # interpreter start-up and imports, not timed
+    # Interpreter start-up and imports are not timed: every worker is connected and waiting
+    # before the clock starts (they take seconds on a loaded machine).
+    for _ in workers:
+        ready.get(timeout=300)
     started = time.perf_counter()
     go.set()
     outcomes = [results.get(timeout=600) for _ in workers]
@@ -465,7 +471,7 @@ def main() -> None:
         cutoff = f"{args.prefilter_cutoff_hz:g} Hz"
         print(
             f"pre-filter {cutoff}: analysis alone {analysis_plain_s * 1e3:.3f} -> {analysis_filtered_s * 1e3:.3f} "
-            f"ms CPU/passage (+{(analysis_filtered_s - analysis_plain_s) * 1e3:.3f} ms, target < 0.1 ms); "
+            f"ms CPU/passage (+{(analysis_filtered_s - analysis_plain_s) * 1e3:.3f} ms); "
             f"worker {one[1] * 1e3:.3f} -> {one_filtered[1] * 1e3:.3f} ms CPU/passage "
             f"(+{(one_filtered[1] - one[1]) * 1e3:.3f} ms)"
         )
