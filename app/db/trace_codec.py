@@ -215,9 +215,8 @@ def _join_planes(planes: NDArray[np.uint8]) -> NDArray[np.unsignedinteger]:
     """Byte planes, shape (width, n), low byte first, back to n unsigned integers of that width.
 
     Shifted and or-ed plane by plane, each a contiguous pass: the transposed copy that gathered
-    each value's bytes instead (``planes.T`` made contiguous) took 0.2 ms of the 0.4 ms that
-    decoding 15 x 2,000 samples of width 2 cost (bench/bench_worker.py's passages), as much as
-    the cumulative sum. The same integers either way.
+    each value's bytes instead (``planes.T`` made contiguous) strides across memory, and cost
+    the decode about as much as its cumulative sum. The same integers either way.
     """
     width = planes.shape[0]
     if width == 1:

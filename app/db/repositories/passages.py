@@ -156,7 +156,7 @@ def insert_passage_if_new(
     traces_f32 : bytes
         float32 little-endian, row-major, shape (len(sensor_codes), n_samples); stored in
         `WRITE_ENCODING`. Encoded before the insert, so a duplicate costs the encoding too
-        (~0.3 ms; duplicates are retries, rare against new passages).
+        (duplicates are retries, rare against new passages).
     """
     strain = np.frombuffer(traces_f32, dtype="<f4").reshape(len(sensor_codes), -1)
     trace = trace_columns(strain)

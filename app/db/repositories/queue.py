@@ -110,7 +110,7 @@ def _out_of_attempts_sql() -> ColumnElement[str]:
 class ClaimedTrace:
     """A claimed passage's trace row: the columns of `PassageTrace`, without an ORM instance.
 
-    Building the transient `PassageTrace` that stood here cost 15-20 us a passage, for an
+    A transient `PassageTrace` stood here: its ORM instrumentation is paid per passage for an
     object nothing adds to a session; `_claimed` fills every column of the table (a column
     added there and not here fails the first claim).
     """
