@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import AsyncIterator, Iterator
 from typing import Annotated
 
 from fastapi import Depends, Path, Request
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from app.config import Settings
-from app.db.engine import unit_of_work
+from app.db.engine import read_only_session, unit_of_work
 from app.services.ingestion import SensorCodeCache
 
 
@@ -19,10 +20,19 @@ def get_write_session(request: Request) -> Iterator[Session]:
         yield session
 
 
-def get_read_session(request: Request) -> Iterator[Session]:
-    """A reading unit of work: on SQLite it never waits for the worker's write lock."""
-    with unit_of_work(request.app.state.session_factory, read_only=True) as session:
+async def get_read_session(request: Request) -> AsyncIterator[Session]:
+    """A reading session: on SQLite it never waits for the worker's write lock.
+
+    Made on the event loop, since making one touches neither the pool nor the database, and
+    closed in a worker thread after the response is sent: a route that reads pays one thread
+    hop (its own) instead of two, which on this 2-core machine is a few tenths of a ms. Closing
+    ends the read transaction (nothing to commit).
+    """
+    session = read_only_session(request.app.state.session_factory)
+    try:
         yield session
+    finally:
+        await run_in_threadpool(session.close)
 
 
 def get_app_settings(request: Request) -> Settings:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import weakref
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -114,6 +115,24 @@ def session_factory(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(bind=engine, expire_on_commit=False, autoflush=False)
 
 
+#: Per session factory, its engine with the read-only option (`read_only_session`): made once, as
+#: making it costs a fair part of a short read; weak, so a disposed factory leaves nothing behind.
+_READ_ONLY_BINDS: weakref.WeakKeyDictionary[sessionmaker[Session], Engine] = weakref.WeakKeyDictionary()
+
+
+def read_only_session(factory: sessionmaker[Session]) -> Session:
+    """A session whose transactions begin as a reader's (on SQLite without the write lock).
+
+    Nothing reaches the database or the pool until its first statement, so it can be made where
+    no blocking call belongs (an event loop).
+    """
+    bind = _READ_ONLY_BINDS.get(factory)
+    if bind is None:
+        engine = factory.kw["bind"]
+        bind = _READ_ONLY_BINDS[factory] = engine.execution_options(**{READ_ONLY_OPTION: True})
+    return factory(bind=bind)
+
+
 @contextmanager
 def unit_of_work(factory: sessionmaker[Session], *, read_only: bool = False) -> Iterator[Session]:
     """One transaction: commit on success, roll back on any error.
@@ -121,9 +140,7 @@ def unit_of_work(factory: sessionmaker[Session], *, read_only: bool = False) -> 
     ``read_only`` lets SQLite begin without the write lock; it changes nothing on
     PostgreSQL, where readers never wait for writers anyway.
     """
-    session = factory()
-    if read_only:
-        session.connection(execution_options={READ_ONLY_OPTION: True})
+    session = read_only_session(factory) if read_only else factory()
     try:
         yield session
         session.commit()
