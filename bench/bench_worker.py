@@ -6,6 +6,8 @@ windows' DI, then measures, in one run:
 
 * one worker in this process, batches of 25: passages/s and CPU per passage;
 * two worker processes at once (this machine has two cores): passages/s, CPU per passage;
+  and the same with the service's default batching, where a full claim doubles the next one
+  (25 up to ``worker_max_batch_size``, 100) while the queue is deep;
 * the floor: the analysis alone (MAF + DAF + bin + class) plus a raw-SQL write of the
   same rows (status, DAF rows, accumulator upsert, window counts; psycopg, one array
   statement each, batches of 25, no locks, no DI), CPU per passage;
@@ -58,6 +60,7 @@ from tests.factories import make_bridge, make_passage
 TARGET_PER_S = 1000.0
 TARGET_CPU_RATIO = 3.0
 BATCH = 25
+DEFAULT_MAX_BATCH = Settings.model_fields["worker_max_batch_size"].default
 N_SAMPLES = 2000
 T0 = datetime(2026, 1, 1, tzinfo=UTC)
 CLOCK_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
@@ -218,10 +221,11 @@ def run_in_process(engine: Engine, admin: Engine, database: str, url: str, n: in
     return n / elapsed, (client + server) / n
 
 
-def _worker_process(url: str, ready, go, results) -> None:  # type: ignore[no-untyped-def]
+def _worker_process(url: str, max_batch: int | None, ready, go, results) -> None:  # type: ignore[no-untyped-def]
     engine = build_engine(url)
     factory = session_factory(engine)
-    worker = Worker(factory, Settings(database_url=url, worker_batch_size=BATCH, worker_max_batch_size=BATCH))
+    fixed = {} if max_batch is None else {"worker_max_batch_size": max_batch}
+    worker = Worker(factory, Settings(database_url=url, worker_batch_size=BATCH, **fixed))
     with engine.connect() as connection:  # the pool's one connection: the worker reuses it
         pid = connection.scalar(text("SELECT pg_backend_pid()"))
     server_before = backend_cpu_s(pid)
@@ -234,13 +238,19 @@ def _worker_process(url: str, ready, go, results) -> None:  # type: ignore[no-un
     engine.dispose()
 
 
-def run_processes(engine: Engine, url: str, n: int, n_workers: int) -> tuple[float, float]:
-    """``n_workers`` worker processes started together: (passages/s, CPU s per passage)."""
+def run_processes(
+    engine: Engine, url: str, n: int, n_workers: int, max_batch: int | None = BATCH
+) -> tuple[float, float]:
+    """``n_workers`` worker processes started together: (passages/s, CPU s per passage).
+
+    Batches of `BATCH`; ``max_batch=None`` lets them grow as the service's default settings
+    do while the queue is deep (`Worker._next_claim_size`)."""
     reset(engine)
     context = mp.get_context("spawn")
     ready, go, results = context.Queue(), context.Event(), context.Queue()
     workers = [
-        context.Process(target=_worker_process, args=(url, ready, go, results)) for _ in range(n_workers)
+        context.Process(target=_worker_process, args=(url, max_batch, ready, go, results))
+        for _ in range(n_workers)
     ]
     for process in workers:
         process.start()
@@ -435,6 +445,7 @@ def main() -> None:
         one_filtered = median_of(lambda: run_in_process(engine, admin, name, url, n))
         set_cutoff(factory, bridge_id, None)
         two = median_of(lambda: run_processes(engine, url, n, 2))
+        two_default = median_of(lambda: run_processes(engine, url, n, 2, max_batch=None))
         analysed, analysis_s = analysed_rows(engine, bridge_id)
         records, f1_hz, bin_m_s = _RECORDS
         analysis_plain_s = analysis_cpu_s(records, f1_hz, bin_m_s, None)
@@ -456,6 +467,7 @@ def main() -> None:
         for label, (rate, cpu) in [
             (f"1 worker process, {n} stored passages", one),
             (f"2 worker processes, {n} stored passages", two),
+            (f"2 worker processes, default batches ({BATCH} to {DEFAULT_MAX_BATCH})", two_default),
             (f"1 worker process, {args.stored} stored passages", big),
             (f"1 worker process, {n} stored, pre-filter {args.prefilter_cutoff_hz:g} Hz", one_filtered),
         ]:
