@@ -223,6 +223,7 @@ class PassageTrace(Base):
     sensor_codes: Mapped[list[str]] = mapped_column(JSON)
     encoding: Mapped[str] = mapped_column(String(32))
     step_microstrain: Mapped[float | None] = mapped_column(Float, nullable=True)
+    # STORAGE EXTERNAL on PostgreSQL (migration 0016): already compressed, never pglz'd again.
     strain_encoded: Mapped[bytes] = mapped_column(LargeBinary)
 
 

@@ -109,3 +109,13 @@ def test_a_failed_statement_leaves_the_connection_transactional(engine: Engine) 
         repo.insert_passage_if_new(session, _values(2_000_000, "p3"), CODES, TRACES)
     assert not _pooled_autocommit(engine)
     assert _stored(engine) == (0, 0)
+
+
+def test_traces_are_stored_out_of_line_without_a_second_compression(engine: Engine) -> None:
+    """The traces come zstd-compressed: PostgreSQL must not try pglz on them again (migration 0016)."""
+    with engine.connect() as connection:
+        storage = connection.exec_driver_sql(
+            "SELECT attstorage FROM pg_attribute"
+            " WHERE attrelid = 'passage_traces'::regclass AND attname = 'strain_encoded'"
+        ).scalar_one()
+    assert storage == "e"  # EXTERNAL: out of line, as it is
