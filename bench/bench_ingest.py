@@ -8,7 +8,8 @@ migrates (falls back to SQLite, with a note, when PostgreSQL is unreachable). A 
 few concurrent keep-alive connections (asyncio; a minimal HTTP/1.1 writer, since httpx's own
 CPU, ~2 ms per 370 KB post, is taken from the server on a 2-core machine; httpx also shown)
 posts N pre-serialised passages and reports passages/s, p50/p95 latency and CPU ms per
-passage of the server process and of the client, beside:
+passage of the server process, of the client and of the PostgreSQL backends serving the
+server, beside:
 
 * the target, 150 passages/s (JSON arrays) and, for traces sent as base64 of little-endian
   float32 (``strain_encoding: "f32le-base64"``, run beside the JSON one on the same database),
@@ -17,8 +18,9 @@ passage of the server process and of the client, beside:
 * the parse step alone, per passage: FastAPI's default body path (``json.loads`` + pydantic on
   Python objects, ``list[float]``) against ours (orjson + strict model + float32 array).
 
-With ``--baseline-rev REV`` it prints only the server CPU per passage of this tree against
-REV's (a temporary git worktree served by this venv), both encodings, in alternating rounds.
+With ``--baseline-rev REV`` it prints only the CPU per passage of this tree against REV's (a
+temporary git worktree served by this venv, on a database its own migrations built), both
+encodings, in alternating rounds: the server process's, and its PostgreSQL backends'.
 
 Client and server share this machine's cores, so the HTTP figures are a lower bound for the
 server alone. Run: ``.venv/bin/python bench/bench_ingest.py [--passages 600] [--concurrency 4]``
@@ -54,9 +56,10 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import httpx
 import numpy as np
 import orjson
+import psycopg
 from pg_scratch import create_database, drop_database
 from pydantic import BaseModel, ConfigDict
-from sqlalchemy import text
+from sqlalchemy import make_url, text
 
 from app.api.passages import _ingest_and_commit
 from app.api.schemas.bridges import BridgeCreate
@@ -286,12 +289,16 @@ def run_http(
         warmup = build_bodies(20, f"warm-{label}", encoding)
         asyncio.run(post_all(server.base_url, path, warmup, concurrency, client_kind))
         bodies = build_bodies(n, label, encoding)
+        backends_before = database_backends_cpu_s(database_url)
         cpu_before, client_before = server.cpu_s(), time.process_time()
         wall, latencies, statuses = asyncio.run(
             post_all(server.base_url, path, bodies, concurrency, client_kind)
         )
         server_cpu = server.cpu_s() - cpu_before
         client_cpu = time.process_time() - client_before
+        database_cpu = sum(
+            cpu - backends_before.get(pid, 0.0) for pid, cpu in database_backends_cpu_s(database_url).items()
+        )
     finally:
         server.stop()
     if statuses != {202: n}:
@@ -304,7 +311,25 @@ def run_http(
         "body_kb": statistics.fmean(len(b) for b in bodies) / 1e3,
         "server_cpu_ms": 1e3 * server_cpu / n,
         "client_cpu_ms": 1e3 * client_cpu / n,
+        "database_cpu_ms": 1e3 * database_cpu / n,
     }
+
+
+def database_backends_cpu_s(database_url: str) -> dict[int, float]:
+    """CPU so far, s, of each PostgreSQL backend serving the URL's database (none on SQLite).
+
+    The server's pool keeps its connections, so a backend's CPU between two readings is what
+    it spent on the requests in between."""
+    url = make_url(database_url)
+    if not url.drivername.startswith("postgresql"):
+        return {}
+    with psycopg.connect(
+        url.set(drivername="postgresql").render_as_string(hide_password=False)
+    ) as connection:
+        pids = connection.execute(
+            "SELECT pid FROM pg_stat_activity WHERE datname = current_database() AND pid <> pg_backend_pid()"
+        ).fetchall()
+    return {pid: _process_cpu_s(pid) for (pid,) in pids}
 
 
 class FastApiDefaultPassage(BaseModel):
@@ -442,21 +467,26 @@ def compare_with_revision(revision: str, n: int, concurrency: int, rounds: int) 
                             encoding=encoding,
                             tree=tree,
                         )
-                        cpu_ms.setdefault((label, encoding), []).append(row["server_cpu_ms"])
+                        for what in ("server_cpu_ms", "database_cpu_ms"):
+                            cpu_ms.setdefault((what, label, encoding), []).append(row[what])
         finally:
             for name, _url in databases:
                 drop_database(name)
             subprocess.run(
                 ["git", "worktree", "remove", "--force", str(baseline_tree)], cwd=ROOT, check=False
             )
-    print(f"server CPU ms per passage, {rounds} alternating rounds of {n} passages (median, all runs):")
-    for (label, encoding), values in cpu_ms.items():
-        print(
-            f"  {label:<12}{encoding:<14}{statistics.median(values):>8.2f}   {' '.join(f'{v:.2f}' for v in values)}"
-        )
-    for encoding in ("json", "f32le-base64"):
-        new, old = (statistics.median(cpu_ms[(label, encoding)]) for label in trees)
-        print(f"  {encoding}: this tree / {revision[:10]} {new / old:.2f}x")
+    for what, title in (("server_cpu_ms", "server"), ("database_cpu_ms", "PostgreSQL backends'")):
+        print(f"{title} CPU ms per passage, {rounds} alternating rounds of {n} passages (median, all runs):")
+        for encoding in ("json", "f32le-base64"):
+            for label in trees:
+                values = cpu_ms[(what, label, encoding)]
+                print(
+                    f"  {label:<12}{encoding:<14}{statistics.median(values):>8.2f}   "
+                    f"{' '.join(f'{v:.2f}' for v in values)}"
+                )
+        for encoding in ("json", "f32le-base64"):
+            new, old = (statistics.median(cpu_ms[(what, label, encoding)]) for label in trees)
+            print(f"  {encoding}: this tree / {revision[:10]} {new / old:.2f}x")
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 
@@ -543,12 +573,13 @@ def main() -> None:
 
     print(
         f"{'database, client':<32}{'passages/s':>12}{'p50 ms':>10}{'p95 ms':>10}{'body KB':>10}"
-        f"{'server CPU ms/passage':>24}{'client CPU ms/passage':>24}"
+        f"{'server CPU ms/passage':>24}{'client CPU ms/passage':>24}{'PostgreSQL CPU ms/passage':>28}"
     )
     for label, row in rows:
         print(
             f"{label:<32}{row['per_s']:>12.1f}{row['p50_ms']:>10.1f}{row['p95_ms']:>10.1f}{row['body_kb']:>10.0f}"
             f"{row['server_cpu_ms']:>24.2f}{row['client_cpu_ms']:>24.2f}"
+            f"{'' if label.startswith('SQLite') else format(row['database_cpu_ms'], '.2f'):>28}"
         )
     print(f"{'target':<32}{TARGET_PER_S:>12.1f}")
     print(f"{'target, f32le-b64':<32}{TARGET_COMPACT_PER_S:>12.1f}{'':>30}{'<= half of JSON':>24}")
