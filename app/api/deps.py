@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import AsyncIterator, Iterator
 from typing import Annotated
 
+import anyio
 from fastapi import Depends, Path, Request
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
@@ -32,7 +33,10 @@ async def get_read_session(request: Request) -> AsyncIterator[Session]:
     try:
         yield session
     finally:
-        await run_in_threadpool(session.close)
+        # Shielded: a request cancelled here (its client gone) must still hand its connection
+        # back to the pool, not leave it checked out until the session is collected.
+        with anyio.CancelScope(shield=True):
+            await run_in_threadpool(session.close)
 
 
 def get_app_settings(request: Request) -> Settings:
