@@ -25,9 +25,9 @@ async def get_read_session(request: Request) -> AsyncIterator[Session]:
     """A reading session: on SQLite it never waits for the worker's write lock.
 
     Made on the event loop, since making one touches neither the pool nor the database, and
-    closed in a worker thread after the response is sent: a route that reads pays one thread
-    hop (its own) instead of two, which on this 2-core machine is a few tenths of a ms. Closing
-    ends the read transaction (nothing to commit).
+    closed in a worker thread after the response is sent: before its response, a route that
+    reads waits for one trip to the thread pool (its own) instead of two (bench_damage_index).
+    Closing ends the read transaction (nothing to commit).
     """
     session = read_only_session(request.app.state.session_factory)
     try:

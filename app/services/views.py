@@ -125,8 +125,7 @@ def window_views(windows: StoredWindows, damage_score_threshold: float | None) -
     temperature derived from the sums, column-wise.
 
     Each view is made by zipping the columns in `WindowView`'s field order: a page is a
-    year of windows, and a dict display per window reading a row's fields by name cost as
-    much as the rest of the page's Python work.
+    year of windows, and this reads no field by name, window by window.
     """
     f1_hz, f1_standard_error_hz = f1_from_sum_columns(
         windows.f1_count,
