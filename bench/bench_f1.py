@@ -45,9 +45,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from app.analysis import f1 as f1_module
 from app.analysis.f1 import estimate_f1, tail_start_from_static, tail_start_index
 from app.analysis.passage import analyse_passage
-from app.db.models import PassageTrace
 from app.db.repositories.passages import trace_columns
-from app.db.repositories.queue import ClaimedPassage
+from app.db.repositories.queue import ClaimedPassage, ClaimedTrace
 from app.services.damage_index import SensorLayout
 from app.worker import processing as worker_processing
 from tests.synthetic import F1_HZ, PAPER_TRUCK_AXLE_SPACINGS_M, SENSORS, SPAN_M, synthetic_passage
@@ -151,7 +150,7 @@ def worker_step_ms(strain: np.ndarray) -> tuple[float, float, float, float, floa
     from datetime import UTC, datetime
 
     codes = [s.code for s in SENSORS]
-    trace = PassageTrace(passage_id=1, sensor_codes=codes, **trace_columns(strain))
+    trace = ClaimedTrace(passage_id=1, sensor_codes=codes, **trace_columns(strain))  # as claimed
     claimed = ClaimedPassage(
         passage_id=1,
         bridge_id=1,
@@ -212,7 +211,7 @@ def f1_after_decode_ms(strain: np.ndarray) -> tuple[float, float]:
     the decode (zstd, 60,000 samples) evicts the estimator's code and data from the caches.
     """
     codes = [s.code for s in SENSORS]
-    trace = PassageTrace(passage_id=1, sensor_codes=codes, **trace_columns(strain))
+    trace = ClaimedTrace(passage_id=1, sensor_codes=codes, **trace_columns(strain))  # as claimed
     start = tail_start_index(RATE_HZ, SPEED_M_S, PAPER_TRUCK_AXLE_SPACINGS_M, SPAN_M)
     fresh, warm = [], []
     decoded = worker_processing.decode_trace(trace, strain.shape[1])

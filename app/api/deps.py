@@ -10,6 +10,7 @@ from fastapi import Depends, Path, Request
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
+from app.api.schemas.common import MAX_ID, MAX_ID_32
 from app.config import Settings
 from app.db.engine import read_only_session, unit_of_work
 from app.services.ingestion import SensorCodeCache
@@ -68,6 +69,6 @@ SensorCodeCacheDep = Annotated[SensorCodeCache, Depends(get_sensor_code_cache)]
 
 #: Ids are 32-bit in the bridges and baselines tables, 64-bit for passages; anything larger
 #: cannot exist (and must not reach the driver).
-BridgeId = Annotated[int, Path(ge=1, le=2**31 - 1)]
-BaselineId = Annotated[int, Path(ge=1, le=2**31 - 1)]
-PassageId = Annotated[int, Path(ge=1, le=2**63 - 1)]
+BridgeId = Annotated[int, Path(ge=1, le=MAX_ID_32)]
+BaselineId = Annotated[int, Path(ge=1, le=MAX_ID_32)]
+PassageId = Annotated[int, Path(ge=1, le=MAX_ID)]

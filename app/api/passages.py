@@ -26,6 +26,7 @@ from app.api.deps import (
 from app.api.problems import error_document
 from app.api.schemas.bridges import MAX_SENSORS
 from app.api.schemas.common import (
+    MAX_ID_32,
     Page,
     UtcDatetime,
     check_period,
@@ -138,10 +139,6 @@ def _ingest_and_commit(
     return outcome, passage_read(view)
 
 
-#: The bounds of `BridgeId`, checked by the route's own path (`_IngestRoute`).
-_MAX_BRIDGE_ID = 2**31 - 1
-
-
 class _IngestRoute(APIRoute):
     """The ingestion route, with its dependencies run directly in the common case.
 
@@ -163,7 +160,7 @@ class _IngestRoute(APIRoute):
             if not (isinstance(raw_id, str) and raw_id.isascii() and raw_id.isdigit()):
                 return await general(request)
             bridge_id = int(raw_id)
-            if not 1 <= bridge_id <= _MAX_BRIDGE_ID:
+            if not 1 <= bridge_id <= MAX_ID_32:  # `BridgeId`'s bounds
                 return await general(request)
             await authorize(request)
             return await _ingest(request, bridge_id, await read_passage_json_body(request))
@@ -174,7 +171,7 @@ class _IngestRoute(APIRoute):
 async def ingest_passage(bridge_id: BridgeId, body: PassageJsonBody, request: Request) -> Response:
     """Accept one passage: 202 once it and its traces are committed, 200 for a retry.
 
-    The hot path (250+ passages/s): the body is parsed on the event loop, then validation,
+    The hot path: the body is parsed on the event loop, then validation,
     the inserts and the commit run in ONE worker-thread call. Sync dependencies would each
     cost a thread hop of their own (session open, settings, route, session close).
     """
@@ -183,8 +180,8 @@ async def ingest_passage(bridge_id: BridgeId, body: PassageJsonBody, request: Re
 
 async def _ingest(request: Request, bridge_id: int, body: object) -> Response:
     state = request.app.state
-    # The loop's executor rather than anyio's thread limiter (run_in_threadpool): a hop costs
-    # about 60 us less; the concurrency limit already bounds the requests that wait for it.
+    # The loop's executor rather than anyio's thread limiter (run_in_threadpool): the hop skips
+    # the limiter's bookkeeping; the concurrency limit already bounds the requests that wait.
     outcome, read = await asyncio.get_running_loop().run_in_executor(
         None,
         functools.partial(

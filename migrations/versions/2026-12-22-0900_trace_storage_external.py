@@ -2,9 +2,9 @@
 
 The column holds traces zstd-compressed by the service (``q-delta-zstd-v1``), about 30 KB a
 passage, which PostgreSQL's TOAST tried to compress again with pglz on every insert before
-storing them out of line uncompressed, as pglz gains nothing on zstd output: that attempt was
-more than half of the PostgreSQL CPU of an ingested passage (`bench/bench_ingest.py`'s floor
-with this storage against without, in the commit). ``EXTERNAL`` stores the value out of line as
+storing them out of line uncompressed, as pglz gains nothing on zstd output. Without that
+attempt PostgreSQL's CPU per ingested passage is 0.72x (JSON) and 0.52x (f32le-base64) what it
+was (`bench/bench_ingest.py --baseline-rev 0deaea0`, PostgreSQL backends' rows). ``EXTERNAL`` stores the value out of line as
 it is: the same bytes on disk, no attempt. It applies to rows written from now on; existing rows
 keep their storage, and read the same. SQLite has no such setting: nothing to do there.
 

@@ -111,7 +111,7 @@ def _other_connections(engine) -> int:  # type: ignore[no-untyped-def]
 def test_two_workers_on_postgresql_process_each_passage_exactly_once(postgres_url: str) -> None:
     n = 500
     # Both workers polling before the passages exist: a worker started a second later than the
-    # other could otherwise find the queue already drained (500 passages take about a second).
+    # other could otherwise find the queue already drained by the first.
     workers = [start_worker(postgres_url, SHM_LOG_LEVEL="INFO") for _ in range(2)]
     try:
         probe = build_engine(postgres_url)

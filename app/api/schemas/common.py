@@ -34,6 +34,8 @@ MAX_LOC_PART_CHARS = 64
 
 #: Largest id any table can hold (BIGINT); larger values must not reach the driver.
 MAX_ID = 2**63 - 1
+#: Largest id of the 32-bit tables (bridges, baselines, keys, rules, endpoints).
+MAX_ID_32 = 2**31 - 1
 #: Earliest time the service accepts or filters on: older is a clock error (or year 1).
 EARLIEST_UTC = datetime(2000, 1, 1, tzinfo=UTC)
 

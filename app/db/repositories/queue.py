@@ -140,7 +140,7 @@ class ClaimedPassage:
     velocity_bin_m_s: float
     window_s: int
     prefilter_cutoff_hz: float | None  # the bridge's, None: no pre-filter
-    trace: ClaimedTrace | PassageTrace | None  # None: the raw traces are missing
+    trace: ClaimedTrace | None  # None: the raw traces are missing
 
 
 _TRACE_COLUMNS = list(PassageTrace.__table__.c)

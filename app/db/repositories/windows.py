@@ -363,8 +363,8 @@ def accumulator_arrays(
             return AccumulatorArrays(empty, empty, empty, empty, np.empty(0))
         # The range as well as the list: with no statistics yet (a new table, or one analysed
         # while empty) the planner would rather filter a list on the index's second column than
-        # search it, and read every window of the bridge (3 ms of the server's CPU a batch at
-        # 30 windows); a range on that column always bounds the index scan. Same rows.
+        # search it, and read every window of the bridge for each batch; a range on that column
+        # always bounds the index scan. Same rows.
         pg_sql += (
             " AND window_start = ANY(%(window_starts)s)"
             " AND window_start BETWEEN %(first_window)s AND %(last_window)s"
@@ -661,7 +661,9 @@ class StoredWindows(NamedTuple):
         return len(self.window_start)
 
     def first(self, n: int) -> StoredWindows:
-        """The first ``n`` windows."""
+        """The first ``n`` windows (these same columns when there are no more)."""
+        if n >= self.n_windows:
+            return self
         return StoredWindows._make(column[:n] for column in self)
 
 
