@@ -46,6 +46,20 @@ over-estimate raises it, so noisy moments raise the average false-alarm rate. He
 pseudo-windows by default (the variance to about 5 %, measured: with 400 the study's one-day
 rate was about 1.5 a year with three moments, with 2,000 about 1.2).
 
+Per-cell standardisation (``per_cell_sd``). The pooled ``sigma_s`` assumes a sensor's DAF
+scatters alike in every cell. Where it does not, ``z**2`` is too large in the noisy cells and too
+small in the quiet ones; the calibration averages that over the cells a pseudo-window of the
+baseline's own passages falls in, so it holds only for windows that fall in the same cells. A
+window that does not (in ``shm-sim study``, a summer window compared in the spring baseline's
+warmest temperature bins, where the DAF scatters more) scores high on a healthy bridge. With
+``per_cell_sd`` each cell is standardised by its own baseline sd ``s_sj`` (``n_b - 1`` degrees of
+freedom): ``t = (m_w - m_b) / (s_sj sqrt(1/n_w + 1/n_b))`` is Student's t for normal DAFs, and is
+mapped to the standard normal z with the same tail probability, so ``E[z**2]`` is 1 in every cell
+whatever its scatter or its counts (a cell needs 3 baseline passages). The calibration records
+which standardisation it was measured with, and a score must use the same one. It assumes
+normal DAFs within a cell: a cell holding an outlier (a two-truck passage left in) is read as
+strong evidence, so multiple presence must be left out.
+
 The noise floor. With the same model, a healthy cell's ``|m_w - m_b|`` has the expectation
 ``sqrt(2/pi) * sigma_s * sqrt(1/n_w + 1/n_b)``; put through equation (10)'s averaging over the
 cells the DI uses, this is the DI a healthy bridge shows with this window's cell counts.
@@ -54,7 +68,7 @@ cells the DI uses, this is the DI a healthy bridge shows with this window's cell
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -102,6 +116,10 @@ class ScoreCalibration:
         ``k3[Q] / (8 k)``: 1 for independent cells; larger when sensors are correlated (a heavier
         upper tail than ``dispersion`` alone implies). None (calibrations stored before it was
         measured) or not positive: ``Q`` is read with its first two cumulants.
+    per_cell_sd : bool
+        How the cells were standardised (module docstring, 'Per-cell standardisation'): False, by each sensor's pooled sd;
+        True, by each cell's own baseline sd through Student's t. A score must standardise its
+        cells as its calibration did (`damage_scores` checks).
     """
 
     mean_z2: float
@@ -109,6 +127,7 @@ class ScoreCalibration:
     n_pseudo_windows: int
     passages_per_window: int
     third_cumulant: float | None = None
+    per_cell_sd: bool = False
 
     @property
     def calibrated(self) -> bool:
@@ -209,12 +228,20 @@ def _cell_z(
     residual_sd: NDArray[np.float64],
     min_window_passages: int,
     min_baseline_passages: int,
+    per_cell_sd: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    sd = residual_sd[..., None]  # (n_sensors,) or (n_windows, n_sensors)
+    """Each cell's z and whether it is used.
+
+    ``residual_sd`` is per sensor, shape (n_sensors,) or (n_windows, n_sensors), or with
+    ``per_cell_sd`` each cell's own baseline sd, shaped like ``baseline_count``: then the
+    cell's t, on ``n_b - 1`` degrees of freedom, is mapped to the normal z of the same tail
+    probability (module docstring, 'Per-cell standardisation').
+    """
+    sd = residual_sd if per_cell_sd else residual_sd[..., None]
     with np.errstate(invalid="ignore", divide="ignore"):
         used = (
             (window_count >= min_window_passages)
-            & (baseline_count >= min_baseline_passages)
+            & (baseline_count >= max(min_baseline_passages, 3 if per_cell_sd else 1))
             & np.isfinite(window_mean)
             & np.isfinite(baseline_mean)
             & np.isfinite(sd)
@@ -222,6 +249,11 @@ def _cell_z(
         )
         scale = sd * np.sqrt(1.0 / window_count + 1.0 / baseline_count)
         z = np.where(used, (window_mean - baseline_mean) / scale, 0.0)
+        if per_cell_sd:
+            t = z[used]
+            dof = np.broadcast_to(baseline_count, used.shape)[used] - 1.0
+            # The lower tail of -|t| keeps precision far out, where 1 - cdf would round to 0.
+            z[used] = -np.sign(t) * special.ndtri(special.stdtr(dof, -np.abs(t)))
     return z, used
 
 
@@ -245,8 +277,9 @@ def damage_score(
         Passages and mean DAF of the window per cell (mean NaN where empty).
     baseline_count, baseline_mean : array_like, shape (n_sensors, n_bins)
         The same for the baseline.
-    residual_sd : array_like, shape (n_sensors,)
-        `pooled_residual_sd` of the baseline.
+    residual_sd : array_like, shape (n_sensors,) or (n_sensors, n_bins)
+        `pooled_residual_sd` of the baseline; or, for a calibration with ``per_cell_sd``, each
+        cell's own baseline sd (ddof=1, NaN where fewer than 2 passages).
     sensor_groups : sequence of str, length n_sensors
     calibration : ScoreCalibration
         From `calibrate_score` on the baseline's passages.
@@ -424,14 +457,22 @@ def damage_scores(
     w_count = np.asarray(window_count, dtype=np.float64)
     if w_count.ndim != 3 or len(sensor_groups) != w_count.shape[1]:
         raise ValueError("window arrays are (n_windows, n_sensors, n_bins), one group per sensor")
+    b_count = np.asarray(baseline_count, dtype=np.float64)
+    sd = np.asarray(residual_sd, dtype=np.float64)
+    if calibration.per_cell_sd:
+        if sd.shape != b_count.shape:
+            raise ValueError("a per-cell calibration needs each cell's sd, shaped like the baseline counts")
+    else:
+        sd = sd.reshape(-1)
     z, used = _cell_z(
         w_count,
         np.asarray(window_mean, dtype=np.float64),
-        np.asarray(baseline_count, dtype=np.float64),
+        b_count,
         np.asarray(baseline_mean, dtype=np.float64),
-        np.asarray(residual_sd, dtype=np.float64).reshape(-1),
+        sd,
         min_window_passages,
         min_baseline_passages,
+        calibration.per_cell_sd,
     )
     q_by_sensor = (z**2).sum(axis=2)
     k_by_sensor = used.sum(axis=2)
@@ -468,7 +509,8 @@ def di_noise_floor_percents(
     n_w = np.asarray(window_count, dtype=np.float64)
     n_b = np.asarray(baseline_count, dtype=np.float64)
     increment = np.abs(np.asarray(baseline_mean, dtype=np.float64) - 1.0)
-    sd = np.asarray(residual_sd, dtype=np.float64).reshape(-1, 1)
+    sd = np.asarray(residual_sd, dtype=np.float64)
+    sd = sd if sd.ndim == 2 else sd.reshape(-1, 1)  # per cell, or per sensor
     with np.errstate(invalid="ignore", divide="ignore"):
         expected = np.sqrt(2.0 / np.pi) * sd * np.sqrt(1.0 / n_w + 1.0 / n_b) / increment
         expected = np.where(mask, expected, 0.0)
@@ -554,6 +596,7 @@ def calibrate_score(
     seed: int = 0,
     min_window_passages: int = 1,
     min_baseline_passages: int = 3,
+    per_cell_sd: bool = False,
 ) -> ScoreCalibration:
     """Measure the score's healthy cumulants on a baseline's own passages.
 
@@ -577,6 +620,8 @@ def calibrate_score(
         For the random draws (a calibration is reproducible).
     min_window_passages, min_baseline_passages : int
         As in `damage_score`.
+    per_cell_sd : bool
+        Standardise each cell by its own sd (module docstring); the calibration records it.
 
     Returns
     -------
@@ -588,7 +633,7 @@ def calibrate_score(
     n_passages = values.shape[0]
     m = int(passages_per_window)
     if m < 1 or n_passages < 2 * m or n_pseudo_windows < 1:
-        return UNCALIBRATED
+        return replace(UNCALIBRATED, per_cell_sd=per_cell_sd)
     _, cell_of_passage = np.unique(bins, return_inverse=True)
     n_bins = int(cell_of_passage.max()) + 1
     n_sensors = values.shape[1]
@@ -612,12 +657,15 @@ def calibrate_score(
             w_mean = w_sum / w_count
             b_mean = b_sum / b_count
             b_var = np.where(b_count >= 2, (b_sq - b_sum * b_mean) / (b_count - 1.0), np.nan)
-        sd = pooled_residual_sd(b_count, np.sqrt(np.maximum(b_var, 0.0)))  # (size, n_sensors)
-        z, used = _cell_z(w_count, w_mean, b_count, b_mean, sd, min_window_passages, min_baseline_passages)
+        cell_sd = np.sqrt(np.maximum(b_var, 0.0))
+        sd = cell_sd if per_cell_sd else pooled_residual_sd(b_count, cell_sd)  # else (size, n_sensors)
+        z, used = _cell_z(
+            w_count, w_mean, b_count, b_mean, sd, min_window_passages, min_baseline_passages, per_cell_sd
+        )
         qs[first : first + size] = (z**2).sum(axis=(1, 2))
         ks[first : first + size] = used.sum(axis=(1, 2))
     if ks.sum() == 0:
-        return UNCALIBRATED
+        return replace(UNCALIBRATED, per_cell_sd=per_cell_sd)
     mean_z2 = float(qs.sum() / ks.sum())
     excess = qs - mean_z2 * ks
     dispersion = float((excess**2).sum() / (2.0 * ks.sum()))
@@ -628,4 +676,5 @@ def calibrate_score(
         n_pseudo_windows=n_pseudo_windows,
         passages_per_window=m,
         third_cumulant=third_cumulant,
+        per_cell_sd=per_cell_sd,
     )
