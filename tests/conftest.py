@@ -25,6 +25,7 @@ from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 
 from app.db.migrate import upgrade_to_head
+from tests.demo import early
 
 POSTGRES_ADMIN_URL = os.environ.get(
     "SHM_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
@@ -34,18 +35,19 @@ ON_CI = bool(os.environ.get("CI"))
 #: Files that run longest (minutes of wall time, much of it waiting on a clock), started first so
 #: that, on two processes (``make test``: pytest-xdist, one file at a time), the other process
 #: works through the rest meanwhile instead of one of them being left to finish last.
-LONGEST_FILES = (
-    "tests/demo/test_demo_console.py",
-    "tests/scale/test_scale_out.py",
-)
+LONGEST_FILES = ("tests/scale/test_scale_out.py",)
+#: Started in the background when collection ends (`tests.demo.early`); its test only reads the
+#: outcome, so it goes after every other file but those that run alone.
+BACKGROUND_FILE = early.DEMO_TEST.split("::")[0]
 
 
 def _file_rank(path: str, slow_files: set[str], alone_files: set[str]) -> int:
     if path in LONGEST_FILES:
         return LONGEST_FILES.index(path)
     if path in alone_files:
-        # Last: a test that must run alone waits for the other process's current test, and
-        # early on that is the demo, minutes long.
+        # Last: a test that must run alone waits for the other process's current test.
+        return len(LONGEST_FILES) + 3
+    if path == BACKGROUND_FILE:
         return len(LONGEST_FILES) + 2
     return len(LONGEST_FILES) + (0 if path in slow_files else 1)
 
@@ -76,6 +78,16 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     items.sort(key=lambda item: _file_rank(item.location[0], slow_files, alone_files))
 
 
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Start the demo now if its test is to run (`tests.demo.early` says why)."""
+    if early.is_starter() and any(item.nodeid == early.DEMO_TEST for item in session.items):
+        early.start(early.run_directory())
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    early.finish()
+
+
 @contextmanager
 def _alone_or_beside_others(item: pytest.Item) -> Iterator[None]:
     """On several processes (pytest-xdist), a test marked ``alone`` holds an exclusive lock shared
@@ -85,8 +97,11 @@ def _alone_or_beside_others(item: pytest.Item) -> Iterator[None]:
     if run is None:
         yield
         return
+    alone = item.get_closest_marker("alone") is not None
+    if alone:
+        early.wait_if_started()  # the background demo would share the machine too
     with open(Path(tempfile.gettempdir()) / f"shm-tests-{run}.lock", "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX if item.get_closest_marker("alone") else fcntl.LOCK_SH)
+        fcntl.flock(lock, fcntl.LOCK_EX if alone else fcntl.LOCK_SH)
         try:
             yield
         finally:

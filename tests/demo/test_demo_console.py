@@ -3,51 +3,32 @@ the cracked ones; the JSON logs go to a file, not the terminal."""
 
 from __future__ import annotations
 
-import os
 import re
-import socket
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from app.demo import WindowLine, reset_database
+from tests.demo import early
 
 ROOT = Path(__file__).resolve().parents[2]
 WINDOW = re.compile(r"window (\S+)–(\S+) UTC\s+passages\s+(\d+)\s+DI\s+(\S+) %.*\[(.+)\]$")
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 @pytest.mark.slow
-def test_demo_story_on_the_console(tmp_path: Path) -> None:
-    port = _free_port()
-    env = {k: v for k, v in os.environ.items() if k != "SHM_LOG_JSON"}
-    env["SHM_DATABASE_URL"] = f"sqlite:///{tmp_path / 'demo.sqlite3'}"
-    # 6 passages/s, 1.5 times the demo's default: 240 for the baseline in 40 s, 360 in each
-    # window. The story's length is set by the clock (60 s windows: a whole healthy one after
-    # the baseline, then a cracked one), not by the rate; 40/s was more than the feed's
-    # simulation keeps up with, so the feed ran flat out, a core for minutes, beside the suite.
-    done = subprocess.run(
-        [sys.executable, "-m", "app.cli", "demo", "--port", str(port), "--rate", "6", "--max-windows", "1"],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+def test_demo_story_on_the_console() -> None:
+    # Started when collection ended (tests/demo/early.py); this waits for what is left of it.
+    directory = early.run_directory()
+    early.start(directory)  # nothing if it is already running
+    done = early.result(directory)
+    port = done.port
     out = done.stdout
     assert done.returncode == 0, out + done.stderr
     lines = [line for line in out.splitlines() if line.strip()]
     # The dashboard URL comes first; no JSON log line reaches the terminal.
     assert lines[0].strip().startswith(f"Dashboard:  http://127.0.0.1:{port}/")
     assert not [line for line in out.splitlines() + done.stderr.splitlines() if line.startswith("{")]
-    assert (tmp_path / "var" / "shm.log").stat().st_size > 0
+    assert (directory / "var" / "shm.log").stat().st_size > 0
 
     def index(pattern: str) -> int:
         return next(i for i, line in enumerate(lines) if re.search(pattern, line))
