@@ -578,7 +578,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(see simulator/study/ and docs/detection.md).",
     )
     p.add_argument("--days-baseline", type=int, help="healthy baseline, days (default 30)")
-    p.add_argument("--trucks-per-day", type=int, help="5-axle trucks per day (default 200)")
+    p.add_argument("--trucks-per-day", type=int, help="5-axle trucks per day (default 300)")
     p.add_argument("--healthy-windows", type=int, help="healthy windows per window length (default 2000)")
     p.add_argument("--damaged-windows", type=int, help="damaged windows per state and length (default 200)")
     p.add_argument("--n-crossings", type=int, help="crossings simulated per scenario and state")
