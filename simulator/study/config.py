@@ -17,7 +17,9 @@ DAMAGED = (
     BridgeState("full_through_30", "full_through", 30),
 )
 REFERENCE_STATES = (HEALTHY, *DAMAGED)
-CONFOUNDED_STATES = (HEALTHY, DAMAGED[0], DAMAGED[3])
+CONFOUNDED_STATES = (HEALTHY, DAMAGED[0])
+"""The confounded scenario's states: healthy and the hardest crack (the 30 % full-through one is
+seen with P = 1 in every setting, so its pool would only add minutes)."""
 
 STUDY_CLIMATE = Climate(
     annual_mean_c=10.0, seasonal_amplitude_c=10.0, daily_amplitude_c=10.0, weather_sd_c=2.0
@@ -40,6 +42,9 @@ class StudyConfig:
         Windows drawn per window length (healthy: for the false-alarm rate and the DI threshold).
     window_days : tuple of int
         Window lengths, days.
+    confounded_window_days : tuple of int
+        Window lengths of the confounded scenario (its targets are about one-day windows; the
+        longest shows how the rates hold as windows grow).
     n_crossings : int
         Noise-free crossings simulated per (scenario, state): the pool (module ``run``).
     n_noise : int
@@ -59,6 +64,18 @@ class StudyConfig:
     seed : int
     workers : int
         Processes that simulate crossings.
+    pseudo_windows : int
+        Pseudo-windows a score calibration draws from its baseline.
+    confounded : bool
+        Run the confounded scenario.
+    velocity_bin_width_m_s : float
+    confounded_vehicles, confounded_two_truck_vehicles : int
+        The confounded pool's single-truck and two-truck vehicles, each simulated at every
+        temperature of the grid (module ``run``: why a grid).
+    temperature_grid_step_c : float
+        Spacing of the confounded pool's simulated deck temperatures, degC.
+    temperature_bin_width_c : float
+        Width of the temperature bins of the temperature-binned score, degC.
     """
 
     days_baseline: int = 30
@@ -66,6 +83,7 @@ class StudyConfig:
     healthy_windows: int = 2000
     damaged_windows: int = 200
     window_days: tuple[int, ...] = (1, 2, 3, 7)
+    confounded_window_days: tuple[int, ...] = (1, 7)
     n_crossings: int = 700
     n_noise: int = 8
     noise_relative_to_peak: float = 0.02
@@ -80,6 +98,10 @@ class StudyConfig:
     pseudo_windows: int = 2000
     confounded: bool = True
     velocity_bin_width_m_s: float = 0.3
+    confounded_vehicles: int = 44
+    confounded_two_truck_vehicles: int = 6
+    temperature_grid_step_c: float = 2.5
+    temperature_bin_width_c: float = 2.0
 
     def __post_init__(self) -> None:
         if (
@@ -87,7 +109,7 @@ class StudyConfig:
             < 1
         ):
             raise ValueError("sizes must be positive")
-        if self.damaged_windows < 1 or not self.window_days:
+        if self.damaged_windows < 1 or not self.window_days or not self.confounded_window_days:
             raise ValueError("need damaged windows and window lengths")
         if self.cutoff_hz not in self.cutoffs_hz:
             raise ValueError("cutoff_hz must be one of cutoffs_hz")
@@ -104,5 +126,10 @@ class StudyConfig:
             n_noise=4,
             cutoffs_hz=(None, 10.0),
             pseudo_windows=200,
+            confounded_window_days=(1,),
+            confounded_vehicles=8,
+            confounded_two_truck_vehicles=2,
+            temperature_grid_step_c=5.0,
+            temperature_bin_width_c=4.0,
         )
         return replace(base, **changes)  # type: ignore[arg-type]

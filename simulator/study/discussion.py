@@ -34,6 +34,11 @@ def _p(rows: list[DetectionRow], days: int) -> str:
     return "n/a"
 
 
+def _mean1(rows: list[DetectionRow]) -> str:
+    """The one-day mean of a detection row set, or n/a."""
+    return next((f"{r.mean:.2f}" for r in rows if r.window_days == 1), "n/a")
+
+
 def _pf(p: float | None) -> str:
     return "n/a" if p is None else f"{p:.2f}"
 
@@ -172,21 +177,37 @@ def discussion(result: StudyResult) -> str:
     )
     conf1 = _h(result, same, "score", chosen, 1)
     conf1_t = _h(result, same, "score_T", chosen, 1)
+    conf1_b = _h(result, same, "score_Tb", chosen, 1)
     across_t = _h(result, across, "score_T", chosen, 1)
+    across_b = _h(result, across, "score_Tb", chosen, 1)
+    sc_b = _h(result, ref, "score_Tb", chosen, 1)
+    p_part_b = next(
+        (r.p_detect for r in _d(result, ref, "score_Tb", chosen, "part_through_1_10") if r.window_days == 1),
+        None,
+    )
+    p_full_b = next(
+        (r.p_detect for r in _d(result, ref, "score_Tb", chosen, "full_through_30") if r.window_days == 1),
+        None,
+    )
     f1_day = _h(result, ref, "f1", chosen, 1)
+
+    def at_most_one(h: HealthyRow | None) -> str:
+        return _met(None if h is None else h.false_alarms_per_year <= 1.0)
+
     targets = [
         "| target (issue 8) | this run | |",
         "|---|---|---|",
-        f"| score detects 10 % part-through in 1 day with P >= 0.9 ({chosen} pre-filter) | P = {_pf(p_part)} |"
-        f" {_met(None if p_part is None else p_part >= 0.9)} |",
-        f"| score detects 30 % full-through in 1 day with P >= 0.99 | P = {_pf(p_full)} |"
-        f" {_met(None if p_full is None else p_full >= 0.99)} |",
+        f"| score detects 10 % part-through in 1 day with P >= 0.9 ({chosen} pre-filter) | P = {_pf(p_part)}"
+        f" (per-cell sd: {_pf(p_part_b)}) | {_met(None if p_part is None else p_part >= 0.9)} |",
+        f"| score detects 30 % full-through in 1 day with P >= 0.99 | P = {_pf(p_full)}"
+        f" (per-cell sd: {_pf(p_full_b)}) | {_met(None if p_full is None else p_full >= 0.99)} |",
         f"| <= 1 false alarm/yr on >= 2,000 healthy 1-day windows (reference) | {_fa(sc)}, 95 % interval"
-        f" {_interval(sc)} | {_met(None if sc is None else sc.false_alarms_per_year <= 1.0)} (point estimate) |",
-        f"| same, with a +-10 degC daily cycle and 5 % multiple presence | plain {_fa(conf1)},"
-        f" compensated {_fa(conf1_t)} | {_met(None if conf1 is None else min(conf1.false_alarms_per_year, 1e9) <= 1.0)} |",
-        f"| calibrated across seasons (one-season baseline) | compensated {_fa(across_t)} |"
-        f" {_met(None if across_t is None else across_t.false_alarms_per_year <= 1.0)} |",
+        f" {_interval(sc)}; per-cell sd {_fa(sc_b)}, {_interval(sc_b)} | {at_most_one(sc)} (point"
+        f" estimate); per-cell sd {at_most_one(sc_b)} |",
+        f"| same, with a +-10 degC daily cycle and 5 % multiple presence | temperature bins {_fa(conf1_b)};"
+        f" plain {_fa(conf1)}, compensated {_fa(conf1_t)} | {at_most_one(conf1_b)} (temperature bins) |",
+        f"| calibrated across seasons (one-season baseline) | temperature bins {_fa(across_b)}, 95 % interval"
+        f" {_interval(across_b)}; compensated {_fa(across_t)} | {at_most_one(across_b)} (temperature bins) |",
         f"| f1 (issue 12): healthy one-day window sd <= 0.1 % of f1 at {c['trucks_per_day']} trucks/day,"
         f" {100 * c['noise_relative_to_peak']:g} % noise | {_f1_sd(f1_day)} |"
         f" {_met(None if f1_day is None else f1_day.sd <= 0.001 * f1_day.mean)} |",
@@ -290,35 +311,70 @@ def discussion(result: StudyResult) -> str:
         "",
         "**Temperature.** The deck's modulus follows E(T) = E_ref (1 - 0.003 (T - 15 °C)), i.e. f1 -0.15 %/°C"
         " (`simulator/traffic.py` gives the sources). With the daily ±10 °C cycle, weather (a random offset"
-        " of sd 2 °C per day) and baseline and windows in the same season, the plain score's one-day"
-        f" false-alarm rate is {_fa(_h(result, same, 'score', chosen, 1))} and the temperature-compensated"
-        f" score's {_fa(_h(result, same, 'score_T', chosen, 1))}. Within one season the daily cycle averages"
-        " out over a window, so the plain score needs no compensation; the compensated one fits a slope per"
-        " cell from the baseline, whose estimation noise the calibration (on detrended baseline passages)"
-        " does not fully carry, so it is the worse choice there."
-        " Across seasons (30-day spring baseline, summer windows"
-        " about 14 °C warmer on average) both fail completely:"
-        f" plain {_fa(_h(result, across, 'score', chosen, 1))}, compensated"
-        f" {_fa(_h(result, across, 'score_T', chosen, 1))}. The per-cell linear regression on temperature"
-        " (`app/analysis/temperature.py`) extrapolates a line fitted over the baseline's temperatures, and the"
-        " DAF is not linear in temperature over ~15 °C: temperature moves f1 and so slides the DAF-velocity"
-        " pattern along the speed axis, and a 15 °C shift (-2.3 % in f1) changes the DAFs by more than"
-        " the 10 % part-through crack does (-0.7 % in f1). Undoing the slide by binning on the speed"
-        " parameter, an effective speed v·f1_ref/f1(T) with f1(T) from the baseline's f1-temperature slope"
-        " (or from each passage's own f1), does not calibrate either: measured outside this run (the"
-        " study's code on a pool of 1,400 crossings), it lowered the mean healthy one-day score across"
-        " seasons by about a quarter plain and a fifth with the per-cell regression, and every window"
-        " still alarmed. `bench/study_speed_parameter.py` shows why: the same trucks at the same speed"
-        " parameter 10 °C warmer or colder change the gauges' DAFs by about as much as the 10 %"
-        " part-through crack does (noise-free, 60 trucks: mean change per gauge 1.5-1.6e-3 against 1.0e-3"
-        " for the crack, rms 2.3e-3 against 2.1e-3), since the trucks' suspension and tyre frequencies,"
-        " and the static estimate's span, do not follow the deck's f1. With a baseline that spans the window's"
-        " temperatures (half spring, half summer) the compensated score gives"
-        f" {_fa(_h(result, span, 'score_T', chosen, 1))} against {_fa(_h(result, span, 'score', chosen, 1))}"
-        " uncompensated: much better, still not calibrated. **So the issue's target of a calibrated score"
-        " across seasons is not met.** What the figures support: a baseline must cover the temperatures of the windows it assesses"
-        " (a year, or a baseline extended by windows assessed healthy), the compensation helps within that"
-        " range, and a bridge's own healthy false-alarm rate must be measured before a threshold is trusted.",
+        " of sd 2 °C per day) and baseline and windows in the same season, the one-day false-alarm rates"
+        f" are: plain score {_fa(conf1)}, per-cell temperature regression {_fa(conf1_t)}, temperature bins"
+        f" {_fa(conf1_b)}. Across seasons (30-day spring baseline, summer windows about 14 °C warmer on"
+        f" average) the plain score alarms at {_fa(_h(result, across, 'score', chosen, 1))} and the per-cell"
+        f" regression at {_fa(across_t)}. The regression (`app/analysis/temperature.py`) extrapolates a line"
+        " fitted over the baseline's temperatures, and the DAF is not linear in temperature over ~15 °C:"
+        " temperature moves f1 and so slides the DAF-velocity pattern along the speed axis, and a 15 °C"
+        " shift (-2.3 % in f1) changes the DAFs by more than the 10 % part-through crack does (-0.7 % in"
+        " f1). Undoing the slide by binning on the speed parameter v·f1_ref/f1(T) does not work either:"
+        " `bench/study_speed_parameter.py` shows the same trucks at the same speed parameter 10 °C warmer"
+        " or colder change the gauges' DAFs by about as much as the 10 % part-through crack does"
+        " (noise-free, 60 trucks: mean change per gauge 1.5-1.6e-3 against 1.0e-3 for the crack, rms"
+        " 2.3e-3 against 2.1e-3), since the trucks' suspension and tyre frequencies, and the static"
+        " estimate's span, do not follow the deck's f1.",
+        "",
+        "**Temperature bins: compare like with like.** The temperature-binned score (`score, temperature"
+        " bins, per-cell sd` in the tables) splits every (sensor, velocity bin) cell into"
+        f" {c['temperature_bin_width_c']:g} °C bins of the passage's deck temperature and compares a window"
+        " with its baseline only in the cells both hold; a window's passages at temperatures the baseline"
+        " never saw fall in no compared cell and are not assessed. Two things make it hold its"
+        " false-alarm rate: within a bin the temperature effect is a small fraction of a cell's scatter,"
+        " and each cell is standardised by its own baseline sd, read through Student's t on n_b - 1"
+        " degrees of freedom and mapped to the normal z of the same tail probability"
+        " (`app.analysis.damage_score`, `per_cell_sd`), not by the sensor's sd pooled over all cells. The"
+        " DAF's scatter grows with the deck temperature, so a summer window compared in the spring"
+        " baseline's warmest bins, standardised by a sd pooled mostly over colder bins, has every z a"
+        " little too large, and over the ~1,000 cells of a day that adds up: across seasons the same bins"
+        f" with the pooled sd give {_ms(_h(result, across, 'score_Tp', chosen, 1))} and {_fa(_h(result, across, 'score_Tp', chosen, 1))},"
+        f" with each cell's own {_ms(across_b)}. Across seasons the temperature-binned score gives"
+        f" {_fa(across_b)} (95 % interval {_interval(across_b)}), and"
+        f" {_fa(_h(result, span, 'score_Tb', chosen, 1))} with a baseline spanning both seasons; the 10 %"
+        " part-through crack in summer windows against the spring baseline is detected in one day with"
+        f" P = {_p(_d(result, across, 'score_Tb', chosen, 'part_through_1_10'), 1)}"
+        f" (mean score {_mean1(_d(result, across, 'score_Tb', chosen, 'part_through_1_10'))}). Its price:"
+        " only the temperatures the baseline saw are assessed, so a window far outside them is assessed on"
+        " few cells or none (no score: not assessable, rather than an alarm), and the score needs multiple"
+        " presence left out: with every two-truck passage kept its cells are not normal and it alarms at"
+        f" {_fa(_h(result, 'confounded, same season, unflagged, nothing left out', 'score_Tb', chosen, 1))}"
+        " (the plain score at"
+        f" {_fa(_h(result, 'confounded, same season, unflagged, nothing left out', 'score', chosen, 1))}). In"
+        " the reference setting, one temperature, it is the per-cell-sd score: one-day false alarms"
+        f" {_fa(sc_b)}, mean one-day score of the 10 % part-through crack"
+        f" {_mean1(_d(result, ref, 'score_Tb', chosen, 'part_through_1_10'))} against"
+        f" {_mean1(_d(result, ref, 'score', chosen, 'part_through_1_10'))} with the pooled sd (each cell"
+        " weighed by its own scatter)."
+        + (
+            " **So across seasons the temperature-binned score holds the target in this run; the plain"
+            " and regression scores do not.**"
+            if across_b is not None and across_b.false_alarms_per_year <= 1.0
+            else " **Across seasons the target is not met in this run, not even with temperature bins.**"
+        ),
+        "",
+        "**How the confounded pool is built, and why.** Each of"
+        f" {c['confounded_vehicles']} single-truck and {c['confounded_two_truck_vehicles']} two-truck vehicles"
+        f" is simulated at every temperature of a {c['temperature_grid_step_c']:g} °C grid covering both"
+        " periods, and between two grid temperatures a vehicle's DAF (each noise draw's) is interpolated"
+        " linearly (assumed: linear over one step), so passages come at any temperature. A passage at"
+        " temperature T takes a vehicle drawn independently of T. An earlier version of this study drew"
+        " each crossing's temperature with its truck, so the few crossings near a temperature were the"
+        " only trucks ever seen there: a window and a baseline compared at one temperature saw the same"
+        " handful of trucks, and at two nearby temperatures different handfuls, a difference in traffic,"
+        " not in the bridge, that every window shared. It made every comparison across temperatures alarm"
+        " (the earlier docs reported all 2,000 windows across seasons alarming with the per-cell"
+        " regression too); with the grid, a vehicle's identity carries no temperature.",
         "",
         *_f1_paragraphs(result, chosen),
         "",
@@ -350,9 +406,11 @@ def discussion(result: StudyResult) -> str:
         " out after the baseline, would address it. The same shared baseline makes even the one-day rate"
         " a property of the baseline: in the separate checks above, single 30-day baselines drawn from one"
         " traffic gave one-day rates from 0.2 to 2.3 a year (10,000 windows each), averaging 1.1.",
-        "- Does not: a baseline from another season (temperature effects larger than the crack); unflagged"
-        " side-by-side trucks; any change of the traffic mix inside a class (a new fleet of trailers, a speed"
-        " limit) looks like damage to a statistic this sensitive, by construction.",
+        "- Does not: the plain or regression score with a baseline from another season (temperature"
+        " effects larger than the crack); with temperature bins, windows at temperatures the baseline never"
+        " saw, which are not assessed; unflagged side-by-side trucks; any change of the traffic mix inside a"
+        " class (a new fleet of trailers, a speed limit) looks like damage to a statistic this sensitive, by"
+        " construction.",
         "- A real bridge adds what the simulator leaves out: temperature gradients and frozen bearings or"
         " asphalt (the Z24 stiffened sharply below 0 °C), a road surface that wears, WIM speed and axle errors"
         " (bins move), gauges that drift, coloured (not white) noise, vehicles outside the model's linear"

@@ -14,6 +14,8 @@ STATISTIC_NAMES = {
     "DI": "DI eq. (10), %",
     "score": "score",
     "score_T": "score, temperature-compensated",
+    "score_Tb": "score, temperature bins, per-cell sd",
+    "score_Tp": "score, temperature bins, pooled sd",
     "f1": "f1, Hz (alarm: a drop)",
     "f1_T": "f1 at reference temp., Hz",
 }
@@ -87,6 +89,11 @@ def _healthy_lines(rows: list[HealthyRow], markdown: bool) -> list[str]:
     return lines
 
 
+def _days_of(rows: list[DetectionRow]) -> tuple[int, ...]:
+    """The window lengths a scenario was evaluated at (the confounded one has fewer)."""
+    return tuple(sorted({r.window_days for r in rows}))
+
+
 def _detection_lines(rows: list[DetectionRow], days: tuple[int, ...], markdown: bool) -> list[str]:
     by_key: dict[tuple[str, str], list[DetectionRow]] = {}
     for r in rows:
@@ -141,7 +148,6 @@ def _header(result: StudyResult) -> list[str]:
 def format_result(result: StudyResult) -> str:
     """Plain-text figures."""
     lines = _header(result)
-    days = tuple(result.config["window_days"])
     for scenario, cutoff in _groups(result):
         lines += ["", f"[{scenario}] pre-filter: {cutoff}"]
         lines += _healthy_lines(
@@ -149,7 +155,7 @@ def format_result(result: StudyResult) -> str:
         )
         det = [d for d in result.detection if d.scenario == scenario and d.cutoff == cutoff]
         if det:
-            lines += _detection_lines(det, days, False)
+            lines += _detection_lines(det, _days_of(det), False)
     if result.presence:
         lines += ["", "multiple presence: share flagged by the record check (app.analysis.presence)"]
         lines += [
@@ -161,7 +167,6 @@ def format_result(result: StudyResult) -> str:
 
 def format_markdown(result: StudyResult, discussion: str = "") -> str:
     """The figures as Markdown sections, with ``discussion`` (the doc's prose) first."""
-    days = tuple(result.config["window_days"])
     lines = [discussion.rstrip(), "", "## Figures (written by `shm-sim study --markdown`)", ""]
     lines += ["```", *_header(result), "```"]
     for scenario, cutoff in _groups(result):
@@ -171,7 +176,7 @@ def format_markdown(result: StudyResult, discussion: str = "") -> str:
         )
         det = [d for d in result.detection if d.scenario == scenario and d.cutoff == cutoff]
         if det:
-            lines += [""] + _detection_lines(det, days, True)
+            lines += [""] + _detection_lines(det, _days_of(det), True)
     if result.presence:
         lines += [
             "",

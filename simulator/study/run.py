@@ -24,30 +24,37 @@ Scenarios
 :data:`~simulator.study.config.REFERENCE_STATES`, every cut-off of ``cutoffs_hz``.
 ``confounded``: daily +-10 degC cycle and seasons (baseline from ``baseline_first_day``, windows
 from ``window_first_day``, ~15 degC warmer on average), 5 % multiple presence; healthy windows in
-the same season as the baseline (``same_season``) and in the other (``across_seasons``). Pools
-cover both periods' temperatures and a passage at temperature ``T`` is drawn among the pool's
-passages nearest to ``T`` (a neighbourhood of ~10 crossings). Flagged multiple-presence passages
-are left out by default; the score is computed plain and temperature-compensated
-(:mod:`app.analysis.temperature`).
+the same season as the baseline (``same_season``) and in the other (``across_seasons``). Its pool
+is a grid (`TemperatureGrid`): ``confounded_vehicles`` single-truck and
+``confounded_two_truck_vehicles`` two-truck vehicles, each simulated at every temperature of a
+``temperature_grid_step_c`` grid covering both periods and interpolated in between (`_refined`);
+a passage at temperature ``T`` takes a vehicle drawn independently of ``T``. Why a grid: a pool
+whose crossings each carry their own temperature has only a handful of trucks near any
+temperature, so comparing two temperatures compares two handfuls of trucks, a difference every
+window shares. Flagged multiple-presence passages are left out by default; the score is computed
+plain, temperature-compensated (:mod:`app.analysis.temperature`) and in temperature bins with
+each cell's own sd (``score_Tb``; ``score_Tp`` with the pooled sd, across seasons, to show why).
 """
 
 from __future__ import annotations
 
 import concurrent.futures
+import functools
 import math
 import multiprocessing
 import os
 import time
 import zlib
-from dataclasses import asdict, dataclass
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
 
-from app.analysis.damage_index import damage_index
-from app.analysis.damage_score import calibrate_score, damage_score, pooled_residual_sd
+from app.analysis.damage_index import damage_index_windows
+from app.analysis.damage_score import calibrate_score, damage_score, damage_scores, pooled_residual_sd
 from app.analysis.presence import check_multiple_presence
 from app.analysis.static_estimate import filter_span_samples
 from app.analysis.temperature import detrended_daf, fit_temperature_model, temperature_adjusted
@@ -62,7 +69,8 @@ __all__ = ["Pool", "run_study"]
 
 SAMPLING_RATE_HZ = 1000.0
 CHUNK = 30
-NEIGHBOURHOOD_CROSSINGS = 10
+REFINE_STEPS = 10
+"""Temperatures per simulated grid step in the confounded pool (`_refined`)."""
 
 
 @dataclass(frozen=True)
@@ -216,20 +224,117 @@ class _Cells:
         return out
 
 
+@dataclass(frozen=True)
+class TemperatureGrid:
+    """The confounded pool's layout: every vehicle simulated at every grid temperature.
+
+    Pool row of (temperature ``g``, vehicle ``v``, noise draw ``r``):
+    ``(g * n_vehicles + v) * n_noise + r``; vehicles ``n_single`` and above carry a second truck.
+    """
+
+    temperatures_c: NDArray[np.float64]
+    n_single: int
+    n_two_truck: int
+    n_noise: int
+    two_truck_share: float
+
+    @property
+    def n_vehicles(self) -> int:
+        return self.n_single + self.n_two_truck
+
+    def rows(self, rng: np.random.Generator, temperature_c: NDArray[np.float64]) -> NDArray[np.int64]:
+        """Pool rows for passages at ``temperature_c``: the nearest grid temperature, a vehicle
+        drawn independently of it (a two-truck one with ``two_truck_share``), a noise draw."""
+        step = self.temperatures_c[1] - self.temperatures_c[0] if self.temperatures_c.size > 1 else 1.0
+        g = np.clip(np.rint((temperature_c - self.temperatures_c[0]) / step), 0, self.temperatures_c.size - 1)
+        vehicle = rng.integers(0, self.n_single, size=temperature_c.shape)
+        if self.n_two_truck > 0:
+            two = rng.uniform(0.0, 1.0, temperature_c.shape) < self.two_truck_share
+            vehicle = np.where(
+                two, self.n_single + rng.integers(0, self.n_two_truck, temperature_c.shape), vehicle
+            )
+        noise = rng.integers(0, self.n_noise, size=temperature_c.shape)
+        return ((g.astype(np.int64) * self.n_vehicles + vehicle) * self.n_noise + noise).astype(np.int64)
+
+
+def _temperature_grid_draws(
+    rng: np.random.Generator, cfg: StudyConfig, *periods_c: NDArray[np.float64]
+) -> tuple[TrafficDraws, TemperatureGrid]:
+    """Traffic rows of the confounded pool: each vehicle at every grid temperature covering
+    ``periods_c`` (the passages' temperatures, 0.1 to 99.9 percentiles)."""
+    const = Climate(annual_mean_c=REFERENCE_TEMPERATURE_C)
+    single = draw_traffic(rng, 1, cfg.confounded_vehicles, climate=const)
+    two = draw_traffic(rng, 1, cfg.confounded_two_truck_vehicles, climate=const, multiple_presence_share=1.0)
+    vehicles = TrafficDraws(
+        **{  # type: ignore[arg-type]
+            name: np.concatenate([getattr(single, name), getattr(two, name)])
+            for name in TrafficDraws.__dataclass_fields__
+            if name != "extra"
+        }
+    )
+    all_c = np.concatenate(periods_c)
+    step = cfg.temperature_grid_step_c
+    low = step * math.floor(float(np.percentile(all_c, 0.1)) / step)
+    high = step * math.ceil(float(np.percentile(all_c, 99.9)) / step)
+    temperatures = np.arange(low, high + step / 2, step)
+    rows = vehicles.take(np.tile(np.arange(len(vehicles)), temperatures.size))
+    draws = replace(rows, temperature_c=np.repeat(temperatures, len(vehicles)))
+    grid = TemperatureGrid(temperatures, len(single), len(two), cfg.n_noise, cfg.multiple_presence_share)
+    return draws, grid
+
+
+def _refined(pool: Pool, grid: TemperatureGrid, steps: int) -> tuple[Pool, TemperatureGrid]:
+    """The pool at ``steps`` temperatures per simulated step, each vehicle's and noise draw's DAF
+    and f1 interpolated linearly between the two simulated temperatures around it.
+
+    Why: passages on a bridge come at any temperature, so a temperature bin holds passages at
+    temperatures spread across it, and a baseline and a window from different seasons spread
+    differently within a bin. A pool only at the simulated temperatures would hide that.
+    Assumed: a passage's DAF is linear in temperature over one simulated step."""
+    if steps <= 1 or grid.temperatures_c.size < 2:
+        return pool, grid
+    n_t, block = grid.temperatures_c.size, grid.n_vehicles * grid.n_noise
+    fine_t = np.linspace(grid.temperatures_c[0], grid.temperatures_c[-1], (n_t - 1) * steps + 1)
+    position = np.arange(fine_t.size) / steps
+    low = np.minimum(position.astype(np.int64), n_t - 2)
+    weight = position - low
+
+    def interpolate(values: NDArray[np.float64]) -> NDArray[np.float64]:
+        v = values.reshape(n_t, block, *values.shape[1:])
+        w = weight.reshape(-1, *([1] * (v.ndim - 1)))
+        return ((1.0 - w) * v[low] + w * v[low + 1]).reshape(fine_t.size * block, *values.shape[1:])
+
+    def nearest(values: NDArray[Any]) -> NDArray[Any]:
+        v = values.reshape(n_t, block, *values.shape[1:])
+        return v[np.rint(position).astype(np.int64)].reshape(fine_t.size * block, *values.shape[1:])
+
+    f1_ok = np.isfinite(pool.f1_hz).reshape(n_t, block)
+    both = (f1_ok[low] & f1_ok[low + 1]).reshape(-1)
+    refined = Pool(
+        daf=interpolate(pool.daf),
+        speed_m_s=nearest(pool.speed_m_s),
+        temperature_c=np.repeat(fine_t, block),
+        kind=nearest(pool.kind),
+        detected=nearest(pool.detected),
+        f1_hz=np.where(both, interpolate(np.nan_to_num(pool.f1_hz)), np.nan),
+        f1_se_hz=np.where(both, interpolate(np.nan_to_num(pool.f1_se_hz)), np.nan),
+    )
+    return refined, replace(grid, temperatures_c=fine_t)
+
+
 def _draw_index(
-    rng: np.random.Generator, pool: Pool, n_windows: int, m: int, targets_c: NDArray[np.float64] | None
+    rng: np.random.Generator,
+    pool: Pool,
+    n_windows: int,
+    m: int,
+    targets_c: NDArray[np.float64] | None,
+    grid: TemperatureGrid | None = None,
 ) -> NDArray[np.int64]:
-    """Pool rows for ``n_windows`` windows of ``m`` passages (temperature-matched if targets)."""
-    n = pool.daf.shape[0]
-    if targets_c is None:
-        return rng.integers(0, n, size=(n_windows, m))
-    order = np.argsort(pool.temperature_c, kind="stable")
-    sorted_t = pool.temperature_c[order]
-    width = max(1, NEIGHBOURHOOD_CROSSINGS * int(n / max(1, np.unique(pool.temperature_c).size)))
-    t = targets_c[rng.integers(0, targets_c.size, size=(n_windows, m))]
-    centre = np.searchsorted(sorted_t, t)
-    pick = np.clip(centre + rng.integers(-width // 2, width - width // 2, size=t.shape), 0, n - 1)
-    return order[pick]
+    """Pool rows for ``n_windows`` windows of ``m`` passages, each at a temperature drawn from
+    ``targets_c`` on the pool's ``grid`` (or any row, without targets)."""
+    if targets_c is None or grid is None:
+        return rng.integers(0, pool.daf.shape[0], size=(n_windows, m))
+    return grid.rows(rng, targets_c[rng.integers(0, targets_c.size, size=(n_windows, m))])
 
 
 def _exclude_flagged(index: NDArray[np.int64], pool: Pool, rule: str) -> NDArray[np.int64]:
@@ -245,6 +350,18 @@ def _mean(s: NDArray[np.float64], n: NDArray[np.float64]) -> NDArray[np.float64]
 
 
 @dataclass
+class _BinnedBaseline:
+    """The baseline in (sensor, velocity bin, temperature bin) cells, each with its own sd."""
+
+    count: NDArray[np.float64]
+    mean: NDArray[np.float64]
+    cell_sd: NDArray[np.float64]
+    calibration: Any
+    pooled_sd: NDArray[np.float64] | None = None
+    pooled_calibration: Any = None
+
+
+@dataclass
 class _Baseline:
     count: NDArray[np.float64]
     mean: NDArray[np.float64]
@@ -252,6 +369,41 @@ class _Baseline:
     calibration: Any
     temp_model: Any
     calibration_temp: Any
+    binned: _BinnedBaseline | None = None
+
+
+def _binned_baseline(
+    cfg: StudyConfig,
+    cells: _Cells,
+    daf: NDArray[np.float64],
+    index: NDArray[np.int64],
+    m_window: int,
+    seed: int,
+    with_pooled: bool,
+) -> _BinnedBaseline:
+    """The temperature-binned baseline; ``with_pooled`` adds the sensors' pooled sd and its
+    calibration, for the comparison that shows why each cell keeps its own."""
+    sums = cells.sums(index[None, :], daf)
+    n, s, ss = sums["n"][0], sums["s"][0], sums["ss"][0]
+    mean = _mean(s, n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        var = np.where(n >= 2, (ss - s * mean) / (n - 1.0), np.nan)
+    rows = index[index >= 0]
+    calibration = calibrate_score(
+        daf[rows],
+        cells.bins[rows],
+        m_window,
+        n_pseudo_windows=cfg.pseudo_windows,
+        seed=seed,
+        per_cell_sd=True,
+    )
+    cell_sd = np.sqrt(np.maximum(var, 0.0))
+    if not with_pooled:
+        return _BinnedBaseline(n, mean, cell_sd, calibration)
+    pooled = calibrate_score(
+        daf[rows], cells.bins[rows], m_window, n_pseudo_windows=cfg.pseudo_windows, seed=seed
+    )
+    return _BinnedBaseline(n, mean, cell_sd, calibration, pooled_residual_sd(n, cell_sd), pooled)
 
 
 def _baseline(
@@ -263,6 +415,8 @@ def _baseline(
     m_window: int,
     with_temperature: bool,
     rng_seed: int,
+    binned_cells: _Cells | None = None,
+    with_pooled_binned: bool = False,
 ) -> _Baseline:
     daf = pool.daf[:, cutoff, :]
     sums = cells.sums(index[None, :], daf, pool.temperature_c if with_temperature else None)
@@ -282,7 +436,10 @@ def _baseline(
         calibration_temp = calibrate_score(
             detrended, cells.bins[rows], m_window, n_pseudo_windows=cfg.pseudo_windows, seed=rng_seed
         )
-    return _Baseline(n, mean, sd, calibration, temp_model, calibration_temp)
+    binned = None
+    if binned_cells is not None:
+        binned = _binned_baseline(cfg, binned_cells, daf, index, m_window, rng_seed, with_pooled_binned)
+    return _Baseline(n, mean, sd, calibration, temp_model, calibration_temp, binned)
 
 
 def _window_statistics(
@@ -294,25 +451,45 @@ def _window_statistics(
     groups: list[str],
     statistics: tuple[str, ...],
     chunk: int = 100,
+    binned_cells: _Cells | None = None,
 ) -> dict[str, NDArray[np.float64]]:
     """DI and score of every window (rows of ``index``), summed in chunks to bound memory."""
     out = {name: np.full(index.shape[0], np.nan) for name in statistics}
     daf = pool.daf[:, cutoff, :]
     temperature = pool.temperature_c if "score_T" in statistics else None
     for first in range(0, index.shape[0], chunk):
+        if "score_Tb" in out and binned_cells is not None and base.binned is not None:
+            b = base.binned
+            binned = binned_cells.sums(index[first : first + chunk], daf)
+            binned_mean = _mean(binned["s"], binned["n"])
+            for name, sd, calibration in (
+                ("score_Tb", b.cell_sd, b.calibration),
+                ("score_Tp", b.pooled_sd, b.pooled_calibration),
+            ):
+                if name in out and sd is not None:
+                    out[name][first : first + chunk] = damage_scores(
+                        binned["n"], binned_mean, b.count, b.mean, sd, groups, calibration
+                    ).score
         sums = cells.sums(index[first : first + chunk], daf, temperature)
+        if "DI" in out:
+            out["DI"][first : first + chunk] = damage_index_windows(
+                _mean(sums["s"], sums["n"]), sums["n"], base.mean, base.count, groups
+            ).di_percent
+        if "score" in out:
+            plain = damage_scores(
+                sums["n"],
+                _mean(sums["s"], sums["n"]),
+                base.count,
+                base.mean,
+                base.residual_sd,
+                groups,
+                base.calibration,
+            )
+            out["score"][first : first + chunk] = plain.score
         for j in range(sums["n"].shape[0]):
             w = first + j
             n_w = sums["n"][j]
             mean_w = _mean(sums["s"][j], n_w)
-            if "DI" in out:
-                di = damage_index(mean_w, n_w, base.mean, base.count, groups).di_percent
-                out["DI"][w] = np.nan if di is None else di
-            if "score" in out:
-                sc, _ = damage_score(
-                    n_w, mean_w, base.count, base.mean, base.residual_sd, groups, base.calibration
-                )
-                out["score"][w] = np.nan if sc.score is None else sc.score
             if "score_T" in out:
                 t_w = _mean(sums["st"][j], n_w)
                 adjusted, n_eff = temperature_adjusted(n_w, mean_w, t_w, base.count, base.temp_model)
@@ -436,6 +613,32 @@ def _cutoff_label(cutoff: float | None) -> str:
     return "none" if cutoff is None else f"{cutoff:g} Hz"
 
 
+_EVALUATIONS: list[Callable[[], tuple[list[HealthyRow], list[DetectionRow]]]] = []
+"""The evaluations a forked worker runs by index (closures over the pools: not picklable)."""
+
+
+def _run_evaluation(i: int) -> tuple[list[HealthyRow], list[DetectionRow]]:
+    return _EVALUATIONS[i]()
+
+
+def _run_evaluations(
+    evaluations: list[Callable[[], tuple[list[HealthyRow], list[DetectionRow]]]], workers: int
+) -> list[tuple[list[HealthyRow], list[DetectionRow]]]:
+    """Each evaluation's rows, in order; on ``workers`` forked processes when more than one.
+
+    The evaluations are independent (each seeds its own generator from its label), so the rows
+    do not depend on the number of workers."""
+    if workers <= 1 or len(evaluations) < 2:
+        return [evaluate() for evaluate in evaluations]
+    _EVALUATIONS[:] = evaluations
+    try:
+        context = multiprocessing.get_context("fork")
+        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as executor:
+            return list(executor.map(_run_evaluation, range(len(evaluations))))
+    finally:
+        _EVALUATIONS.clear()
+
+
 def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
     """Run the study (module docstring) and return its figures."""
     start = time.monotonic()
@@ -458,44 +661,29 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
     jobs: list[tuple[str, BridgeState, TrafficDraws, tuple[float | None, ...]]] = [
         ("reference", state, ref_draws, cfg.cutoffs_hz) for state in REFERENCE_STATES
     ]
-    conf_draws = None
+    conf_draws = grid = None
+    period_c: dict[str, NDArray[np.float64]] = {}
     if cfg.confounded:
-        half = cfg.n_crossings // 2
-        days = max(1, cfg.days_baseline)
-        a = draw_traffic(
-            rng,
-            days,
-            max(1, half // days),
-            climate=cfg.climate,
-            first_day=cfg.baseline_first_day,
-            multiple_presence_share=cfg.multiple_presence_share,
-        )
-        b = draw_traffic(
-            rng,
-            days,
-            max(1, half // days),
-            climate=cfg.climate,
-            first_day=cfg.window_first_day,
-            multiple_presence_share=cfg.multiple_presence_share,
-        )
-        conf_draws = TrafficDraws(
-            **{  # type: ignore[arg-type]
-                name: np.concatenate([getattr(a, name), getattr(b, name)])
-                for name in TrafficDraws.__dataclass_fields__
-                if name != "extra"
-            }
-        )
+        for period, first_day in (("baseline", cfg.baseline_first_day), ("windows", cfg.window_first_day)):
+            period_c[period] = draw_traffic(
+                rng, cfg.days_baseline, cfg.trucks_per_day, climate=cfg.climate, first_day=first_day
+            ).temperature_c
+        conf_draws, grid = _temperature_grid_draws(rng, cfg, *period_c.values())
         jobs += [("confounded", state, conf_draws, (cfg.cutoff_hz,)) for state in CONFOUNDED_STATES]
     n_tasks = sum(-(-len(d) // CHUNK) for _, _, d, _ in jobs)
     progress = ProgressBar(n_tasks, enabled=progress_enabled)
     t0 = time.monotonic()
     pools = _build_pools(jobs, cfg, span, progress)
+    if grid is not None:
+        coarse = grid
+        for state in CONFOUNDED_STATES:
+            pools[("confounded", state.key)], grid = _refined(
+                pools[("confounded", state.key)], coarse, REFINE_STEPS
+            )
     timings["crossings and DAF"] = time.monotonic() - t0
     n_crossings = sum(len(d) + int(d.multiple_presence.sum()) for _, _, d, _ in jobs)
 
     t0 = time.monotonic()
-    healthy_rows: list[HealthyRow] = []
-    detection_rows: list[DetectionRow] = []
     notes: list[str] = []
     all_speeds = np.concatenate([p.speed_m_s for p in pools.values()])
     from app.analysis.binning import velocity_bins
@@ -506,6 +694,16 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
 
     def cells_for(pool: Pool) -> _Cells:
         return _Cells(velocity_bins(pool.speed_m_s, cfg.velocity_bin_width_m_s) - lo, n_bins, len(groups))
+
+    all_temperatures = np.concatenate([p.temperature_c for p in pools.values()])
+    t_low = float(all_temperatures.min())
+    t_width = cfg.temperature_bin_width_c
+    n_t_bins = int(np.floor((float(all_temperatures.max()) - t_low) / t_width + 1e-9)) + 1
+
+    def binned_cells_for(pool: Pool) -> _Cells:
+        """(sensor, velocity bin x temperature bin) cells of the temperature-binned score."""
+        t_bin = np.floor((pool.temperature_c - t_low) / t_width + 1e-9).astype(np.int64)
+        return _Cells(cells_for(pool).bins * n_t_bins + t_bin, n_bins * n_t_bins, len(groups))
 
     m_base = cfg.days_baseline * cfg.trucks_per_day
 
@@ -521,18 +719,33 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
         exclusion: str,
         with_temperature: bool,
         healthy_pool_rows: NDArray[np.int64] | None = None,
-    ) -> None:
+    ) -> tuple[list[HealthyRow], list[DetectionRow]]:
+        healthy_rows: list[HealthyRow] = []
+        detection_rows: list[DetectionRow] = []
         hpool = pools[(scenario, HEALTHY.key)]
         if healthy_pool_rows is not None:
             hpool = hpool.take(healthy_pool_rows)
         cells = cells_for(hpool)
+        binned_cells = binned_cells_for(hpool) if "score_Tb" in statistics else None
+        pool_grid = grid if scenario == "confounded" else None
         local = np.random.default_rng([cfg.seed, cutoff_index, zlib.crc32(label.encode())])
-        base_index = _exclude_flagged(_draw_index(local, hpool, 1, m_base, base_targets)[0], hpool, exclusion)
-        for days in cfg.window_days:
+        base_index = _exclude_flagged(
+            _draw_index(local, hpool, 1, m_base, base_targets, pool_grid)[0], hpool, exclusion
+        )
+        for days in cfg.window_days if scenario == "reference" else cfg.confounded_window_days:
             m = days * cfg.trucks_per_day
             m_kept = round(m * (1.0 - (cfg.multiple_presence_share if scenario == "confounded" else 0.0)))
             base = _baseline(
-                cfg, cells, hpool, base_index, cutoff_index, m_kept, with_temperature, cfg.seed + days
+                cfg,
+                cells,
+                hpool,
+                base_index,
+                cutoff_index,
+                m_kept,
+                with_temperature,
+                cfg.seed + days,
+                binned_cells,
+                "score_Tp" in statistics,
             )
             daf_stats = tuple(x for x in statistics if x not in F1_STATISTICS)
             f1_base = _f1_baseline(
@@ -540,9 +753,11 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
             )
             alpha = days / 365.25
             h_index = _exclude_flagged(
-                _draw_index(local, hpool, cfg.healthy_windows, m, window_targets), hpool, exclusion
+                _draw_index(local, hpool, cfg.healthy_windows, m, window_targets, pool_grid), hpool, exclusion
             )
-            h_stats = _window_statistics(base, cells, h_index, hpool, cutoff_index, groups, daf_stats)
+            h_stats = _window_statistics(
+                base, cells, h_index, hpool, cutoff_index, groups, daf_stats, binned_cells=binned_cells
+            )
             h_stats.update(_f1_statistics(f1_base, h_index, hpool, statistics))
             thresholds = {}
             for name, values in h_stats.items():
@@ -577,9 +792,13 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
                 if healthy_pool_rows is not None:
                     continue
                 d_index = _exclude_flagged(
-                    _draw_index(local, dpool, cfg.damaged_windows, m, window_targets), dpool, exclusion
+                    _draw_index(local, dpool, cfg.damaged_windows, m, window_targets, pool_grid),
+                    dpool,
+                    exclusion,
                 )
-                d_stats = _window_statistics(base, cells, d_index, dpool, cutoff_index, groups, daf_stats)
+                d_stats = _window_statistics(
+                    base, cells, d_index, dpool, cutoff_index, groups, daf_stats, binned_cells=binned_cells
+                )
                 d_stats.update(_f1_statistics(f1_base, d_index, dpool, statistics))
                 for name, values in d_stats.items():
                     v = values[np.isfinite(values)]
@@ -599,14 +818,21 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
                         )
                     )
 
+        return healthy_rows, detection_rows
+
+    evaluations: list[Callable[[], tuple[list[HealthyRow], list[DetectionRow]]]] = []
+
+    def later(*args: Any, **kwargs: Any) -> None:
+        evaluations.append(functools.partial(evaluate, *args, **kwargs))
+
     for c, cutoff in enumerate(cfg.cutoffs_hz):
-        evaluate(
+        later(
             "reference",
             "reference",
             REFERENCE_STATES,
             c,
             cutoff,
-            ("DI", "score", "f1") if cutoff == cfg.cutoff_hz else ("DI", "score"),
+            ("DI", "score", "score_Tb", "f1") if cutoff == cfg.cutoff_hz else ("DI", "score"),
             None,
             None,
             "none",
@@ -615,7 +841,7 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
     # Pool check: the healthy false-alarm count again on half the reference pool.
     chosen = cfg.cutoffs_hz.index(cfg.cutoff_hz)
     half_rows = np.arange(pools[("reference", HEALTHY.key)].daf.shape[0] // 2)
-    evaluate(
+    later(
         "reference",
         "reference, half pool",
         (HEALTHY,),
@@ -629,12 +855,10 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
         healthy_pool_rows=half_rows,
     )
     presence_rows: list[PresenceRow] = []
-    if cfg.confounded and conf_draws is not None:
+    if cfg.confounded and grid is not None:
         hpool = pools[("confounded", HEALTHY.key)]
-        n_half = cfg.days_baseline * max(1, (cfg.n_crossings // 2) // max(1, cfg.days_baseline)) * cfg.n_noise
-        t_base = hpool.temperature_c[:n_half]
-        t_win = hpool.temperature_c[n_half:]
-        t_all = hpool.temperature_c
+        t_base, t_win = period_c["baseline"], period_c["windows"]
+        t_all = np.concatenate([t_base, t_win])
         for label, bt, wt, rule, states in (
             ("confounded, same season", t_base, t_base, "vendor", CONFOUNDED_STATES),
             ("confounded, same season, unflagged, record check", t_base, t_base, "detector", (HEALTHY,)),
@@ -642,13 +866,14 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
             ("confounded, across seasons", t_base, t_win, "vendor", CONFOUNDED_STATES),
             ("confounded, across seasons, baseline spanning both", t_all, t_win, "vendor", CONFOUNDED_STATES),
         ):
-            evaluate(
+            later(
                 "confounded",
                 label,
                 states,
                 0,
                 cfg.cutoff_hz,
-                ("DI", "score", "score_T", "f1", "f1_T"),
+                ("DI", "score", "score_T", "score_Tb", "f1", "f1_T")
+                + (("score_Tp",) if label == "confounded, across seasons" else ()),
                 bt,
                 wt,
                 rule,
@@ -671,6 +896,11 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
                 float(hpool.detected[single].mean()),
             )
         )
+    healthy_rows: list[HealthyRow] = []
+    detection_rows: list[DetectionRow] = []
+    for healthy, detection in _run_evaluations(evaluations, cfg.workers):
+        healthy_rows += healthy
+        detection_rows += detection
     timings["windows, DI and score"] = time.monotonic() - t0
     config = asdict(cfg)
     config["climate"] = asdict(cfg.climate)

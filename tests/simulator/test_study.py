@@ -102,6 +102,15 @@ def test_reduced_study_runs_and_reports_every_figure(reduced):
     assert md.startswith("# title") and "| statistic |" in md
     stats = {(h.scenario, h.statistic) for h in reduced.healthy}
     assert ("reference", "DI") in stats and ("confounded, same season", "score_T") in stats
+    assert {("confounded, across seasons", "score_Tb"), ("confounded, across seasons", "score_Tp")} <= stats
+    # Across seasons the plain score alarms on every healthy window; in temperature bins it does
+    # not (a tiny run: rough figures, so only far apart).
+    across = {
+        r.statistic: r
+        for r in reduced.healthy
+        if r.scenario == "confounded, across seasons" and r.window_days == 1
+    }
+    assert across["score"].mean > 5.0 and abs(across["score_Tb"].mean) < 2.0
     # Damage lowers f1; 30 % full-through most.
     assert reduced.f1_hz["full_through_30"] < reduced.f1_hz["full_through_10"] < reduced.f1_hz["healthy"]
     # The score's healthy distribution is near N(0, 1) even in a tiny run; 30 % full-through is far out.
@@ -197,3 +206,68 @@ def test_cli_study_json(capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["config"]["trucks_per_day"] == 30 and doc["config"]["n_crossings"] == 20
     assert {h["window_days"] for h in doc["healthy"]} == {1, 2, 3, 7}
+
+
+def _grid_pool(n_t: int, n_vehicles: int, n_noise: int, daf_of_t):
+    from simulator.study.run import Pool, TemperatureGrid
+
+    temperatures = np.arange(n_t) * 2.5 - 5.0
+    t = np.repeat(temperatures, n_vehicles * n_noise)
+    vehicle = np.tile(np.repeat(np.arange(n_vehicles), n_noise), n_t)
+    pool = Pool(
+        daf=daf_of_t(t, vehicle)[:, None, None],
+        speed_m_s=20.0 + vehicle.astype(float),
+        temperature_c=t,
+        kind=(vehicle >= n_vehicles - 1).astype(np.int64),
+        detected=np.zeros(t.size, dtype=bool),
+        f1_hz=4.2 - 0.006 * t,
+        f1_se_hz=np.full(t.size, 0.01),
+    )
+    return pool, TemperatureGrid(temperatures, n_vehicles - 1, 1, n_noise, 0.25)
+
+
+def test_grid_rows_sit_at_the_nearest_temperature_with_a_vehicle_drawn_apart_from_it():
+    pool, grid = _grid_pool(5, 4, 3, lambda t, v: 1.0 + 0.001 * t + 0.01 * v)
+    rng = np.random.default_rng(0)
+    targets = rng.uniform(-6.0, 6.0, size=20_000)
+    rows = grid.rows(rng, targets)
+    nearest = grid.temperatures_c[np.argmin(np.abs(targets[:, None] - grid.temperatures_c[None, :]), axis=1)]
+    assert np.array_equal(pool.temperature_c[rows], nearest)
+    # The vehicle does not depend on the temperature; the two-truck one comes at its share.
+    vehicle = np.rint(pool.speed_m_s[rows] - 20.0).astype(int)
+    cold, warm = vehicle[targets < 0], vehicle[targets >= 0]
+    assert np.bincount(cold, minlength=4) / cold.size == pytest.approx(
+        np.bincount(warm, minlength=4) / warm.size, abs=0.02
+    )
+    assert (pool.kind[rows] > 0).mean() == pytest.approx(0.25, abs=0.01)
+
+
+def test_refined_pool_interpolates_linearly_and_keeps_the_simulated_temperatures():
+    from simulator.study.run import _refined
+
+    pool, grid = _grid_pool(4, 3, 2, lambda t, v: 1.0 + 0.002 * t + 0.01 * v)
+    fine, fine_grid = _refined(pool, grid, 5)
+    assert fine_grid.temperatures_c.size == 16 and fine.daf.shape[0] == 16 * 3 * 2
+    # A DAF linear in temperature is reproduced exactly between and at the simulated points.
+    vehicle = np.rint(fine.speed_m_s - 20.0)
+    expected = 1.0 + 0.002 * fine.temperature_c + 0.01 * vehicle
+    assert fine.daf[:, 0, 0] == pytest.approx(expected, abs=1e-12)
+    assert fine.f1_hz == pytest.approx(4.2 - 0.006 * fine.temperature_c, abs=1e-12)
+    rows = fine_grid.rows(np.random.default_rng(1), np.array([-5.0, -2.5, 0.0, 2.5]))
+    assert np.isin(fine.temperature_c[rows], grid.temperatures_c).all()
+
+
+def _rows_of(i: int):
+    return [f"healthy {i}"], [f"detection {i}", i * i]
+
+
+def test_evaluations_give_the_same_rows_in_order_on_one_or_two_processes():
+    import functools
+
+    from simulator.study import run
+
+    evaluations = [functools.partial(_rows_of, i) for i in range(5)]
+    one = run._run_evaluations(evaluations, workers=1)
+    two = run._run_evaluations(evaluations, workers=2)
+    assert one == two == [_rows_of(i) for i in range(5)]
+    assert run._EVALUATIONS == []  # nothing left for a later fork to inherit
