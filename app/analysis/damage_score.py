@@ -247,13 +247,20 @@ def _cell_z(
             & np.isfinite(sd)
             & (sd > 0)
         )
-        scale = sd * np.sqrt(1.0 / window_count + 1.0 / baseline_count)
-        z = np.where(used, (window_mean - baseline_mean) / scale, 0.0)
-        if per_cell_sd:
-            t = z[used]
-            dof = np.broadcast_to(baseline_count, used.shape)[used] - 1.0
-            # The lower tail of -|t| keeps precision far out, where 1 - cdf would round to 0.
-            z[used] = -np.sign(t) * special.ndtri(special.stdtr(dof, -np.abs(t)))
+    z = np.zeros(used.shape)
+    if not used.any():
+        return z, used
+
+    # Only the used cells are computed: with temperature bins most cells of a window are empty.
+    def at(values: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.broadcast_to(values, used.shape)[used]
+
+    n_w, n_b = at(window_count), at(baseline_count)
+    t = (at(window_mean) - at(baseline_mean)) / (at(sd) * np.sqrt(1.0 / n_w + 1.0 / n_b))
+    if per_cell_sd:
+        # The lower tail of -|t| keeps precision far out, where 1 - cdf would round to 0.
+        t = -np.sign(t) * special.ndtri(special.stdtr(n_b - 1.0, -np.abs(t)))
+    z[used] = t
     return z, used
 
 
