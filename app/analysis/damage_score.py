@@ -51,14 +51,15 @@ scatters alike in every cell. Where it does not, ``z**2`` is too large in the no
 small in the quiet ones; the calibration averages that over the cells a pseudo-window of the
 baseline's own passages falls in, so it holds only for windows that fall in the same cells. A
 window that does not (in ``shm-sim study``, a summer window compared in the spring baseline's
-warmest temperature bins, where the DAF scatters more) scores high on a healthy bridge. With
+warmest temperature bins) scores high on a healthy bridge (docs/detection.md measures it). With
 ``per_cell_sd`` each cell is standardised by its own baseline sd ``s_sj`` (``n_b - 1`` degrees of
 freedom): ``t = (m_w - m_b) / (s_sj sqrt(1/n_w + 1/n_b))`` is Student's t for normal DAFs, and is
 mapped to the standard normal z with the same tail probability, so ``E[z**2]`` is 1 in every cell
 whatever its scatter or its counts (a cell needs 3 baseline passages). The calibration records
 which standardisation it was measured with, and a score must use the same one. It assumes
-normal DAFs within a cell: a cell holding an outlier (a two-truck passage left in) is read as
-strong evidence, so multiple presence must be left out.
+normal DAFs within a cell, and each cell's sd carries its own sampling error, shared by every
+window compared with that baseline, so one baseline's false-alarm rate spreads more than with
+the pooled sd (docs/detection.md gives both).
 
 The noise floor. With the same model, a healthy cell's ``|m_w - m_b|`` has the expectation
 ``sqrt(2/pi) * sigma_s * sqrt(1/n_w + 1/n_b)``; put through equation (10)'s averaging over the

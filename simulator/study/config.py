@@ -98,9 +98,9 @@ class StudyConfig:
     pseudo_windows: int = 2000
     confounded: bool = True
     velocity_bin_width_m_s: float = 0.3
-    confounded_vehicles: int = 44
+    confounded_vehicles: int = 100
     confounded_two_truck_vehicles: int = 6
-    temperature_grid_step_c: float = 2.5
+    temperature_grid_step_c: float = 5.0
     temperature_bin_width_c: float = 2.0
 
     def __post_init__(self) -> None:

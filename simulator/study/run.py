@@ -349,6 +349,16 @@ def _mean(s: NDArray[np.float64], n: NDArray[np.float64]) -> NDArray[np.float64]
         return np.where(n > 0, s / n, np.nan)
 
 
+def _cell_moments(
+    n: NDArray[np.float64], s: NDArray[np.float64], ss: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Each cell's mean and sample sd (ddof=1; NaN below 2 passages) from its count and sums."""
+    mean = _mean(s, n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        var = np.where(n >= 2, (ss - s * mean) / (n - 1.0), np.nan)
+    return mean, np.sqrt(np.maximum(var, 0.0))
+
+
 @dataclass
 class _BinnedBaseline:
     """The baseline in (sensor, velocity bin, temperature bin) cells, each with its own sd."""
@@ -384,10 +394,8 @@ def _binned_baseline(
     """The temperature-binned baseline; ``with_pooled`` adds the sensors' pooled sd and its
     calibration, for the comparison that shows why each cell keeps its own."""
     sums = cells.sums(index[None, :], daf)
-    n, s, ss = sums["n"][0], sums["s"][0], sums["ss"][0]
-    mean = _mean(s, n)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        var = np.where(n >= 2, (ss - s * mean) / (n - 1.0), np.nan)
+    n = sums["n"][0]
+    mean, cell_sd = _cell_moments(n, sums["s"][0], sums["ss"][0])
     rows = index[index >= 0]
     calibration = calibrate_score(
         daf[rows],
@@ -397,7 +405,6 @@ def _binned_baseline(
         seed=seed,
         per_cell_sd=True,
     )
-    cell_sd = np.sqrt(np.maximum(var, 0.0))
     if not with_pooled:
         return _BinnedBaseline(n, mean, cell_sd, calibration)
     pooled = calibrate_score(
@@ -421,10 +428,8 @@ def _baseline(
     daf = pool.daf[:, cutoff, :]
     sums = cells.sums(index[None, :], daf, pool.temperature_c if with_temperature else None)
     n, s, ss = sums["n"][0], sums["s"][0], sums["ss"][0]
-    mean = _mean(s, n)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        var = np.where(n >= 2, (ss - s * mean) / (n - 1.0), np.nan)
-    sd = pooled_residual_sd(n, np.sqrt(np.maximum(var, 0.0)))
+    mean, cell_sd = _cell_moments(n, s, ss)
+    sd = pooled_residual_sd(n, cell_sd)
     rows = index[index >= 0]
     calibration = calibrate_score(
         daf[rows], cells.bins[rows], m_window, n_pseudo_windows=cfg.pseudo_windows, seed=rng_seed
