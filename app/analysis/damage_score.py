@@ -118,9 +118,9 @@ class ScoreCalibration:
         upper tail than ``dispersion`` alone implies). None (calibrations stored before it was
         measured) or not positive: ``Q`` is read with its first two cumulants.
     per_cell_sd : bool
-        How the cells were standardised (module docstring, 'Per-cell standardisation'): False, by each sensor's pooled sd;
-        True, by each cell's own baseline sd through Student's t. A score must standardise its
-        cells as its calibration did (`damage_scores` checks).
+        How the cells were standardised (module docstring, 'Per-cell standardisation'): False,
+        by each sensor's pooled sd; True, by each cell's own baseline sd through Student's t. A
+        score must standardise its cells as its calibration did (`damage_scores` checks).
     """
 
     mean_z2: float
@@ -517,8 +517,7 @@ def di_noise_floor_percents(
     n_w = np.asarray(window_count, dtype=np.float64)
     n_b = np.asarray(baseline_count, dtype=np.float64)
     increment = np.abs(np.asarray(baseline_mean, dtype=np.float64) - 1.0)
-    sd = np.asarray(residual_sd, dtype=np.float64)
-    sd = sd if sd.ndim == 2 else sd.reshape(-1, 1)  # per cell, or per sensor
+    sd = np.asarray(residual_sd, dtype=np.float64).reshape(-1, 1)
     with np.errstate(invalid="ignore", divide="ignore"):
         expected = np.sqrt(2.0 / np.pi) * sd * np.sqrt(1.0 / n_w + 1.0 / n_b) / increment
         expected = np.where(mask, expected, 0.0)
