@@ -376,9 +376,9 @@ def discussion(result: StudyResult) -> str:
         " each crossing's temperature with its truck, so the few crossings near a temperature were the"
         " only trucks ever seen there: a window and a baseline compared at one temperature saw the same"
         " handful of trucks, and at two nearby temperatures different handfuls, a difference in traffic,"
-        " not in the bridge, that every window shared. It made every comparison across temperatures alarm"
-        " (the earlier docs reported all 2,000 windows across seasons alarming with the per-cell"
-        " regression too); with the grid, a vehicle's identity carries no temperature.",
+        " not in the bridge, that every window shared. A statistic that compares like temperatures, as"
+        " the temperature-binned score does, cannot be judged on such a pool; with the grid, a vehicle's"
+        " identity carries no temperature.",
         "",
         *_f1_paragraphs(result, chosen),
         "",
