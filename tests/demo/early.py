@@ -73,14 +73,33 @@ def start(directory: Path) -> None:
     # feed's simulation keeps up with, so the feed ran flat out, a core for minutes.
     stdout = open(directory / "stdout", "w")  # noqa: SIM115 - closed by the waiter
     stderr = open(directory / "stderr", "w")  # noqa: SIM115
-    process = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "demo", "--port", str(port), "--rate", "6", "--max-windows", "1"],
-        cwd=directory,
-        env=env,
-        stdout=stdout,
-        stderr=stderr,
-        text=True,
-    )
+    try:
+        process = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "app.cli",
+                "demo",
+                "--port",
+                str(port),
+                "--rate",
+                "6",
+                "--max-windows",
+                "1",
+            ],
+            cwd=directory,
+            env=env,
+            stdout=stdout,
+            stderr=stderr,
+            text=True,
+        )
+    except OSError as exc:  # the test then fails at once with the reason, not after the timeout
+        stderr.write(f"could not start the demo: {exc}\n")
+        stdout.close()
+        stderr.close()
+        (directory / "port").write_text(str(port))
+        (directory / "returncode").write_text("127")
+        return
 
     def wait() -> None:
         try:
