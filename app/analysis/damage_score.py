@@ -470,6 +470,8 @@ def damage_scores(
     if calibration.per_cell_sd:
         if sd.shape != b_count.shape:
             raise ValueError("a per-cell calibration needs each cell's sd, shaped like the baseline counts")
+    elif sd.size != w_count.shape[1]:
+        raise ValueError("a pooled calibration needs one sd per sensor (its calibration is not per cell)")
     else:
         sd = sd.reshape(-1)
     z, used = _cell_z(

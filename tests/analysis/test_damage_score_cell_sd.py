@@ -92,6 +92,17 @@ def test_calibration_records_its_standardisation_and_scores_refuse_a_mismatch() 
     calibration = calibrate_score(daf, bins, 40, n_pseudo_windows=300, seed=1, per_cell_sd=True)
     assert calibration.per_cell_sd and calibration.calibrated
     assert calibration.mean_z2 == pytest.approx(1.0, abs=0.1)
+    pooled = calibrate_score(daf, bins, 40, n_pseudo_windows=300, seed=1)
+    with pytest.raises(ValueError, match="one sd per sensor"):
+        damage_score(
+            np.ones((2, 6)),
+            np.ones((2, 6)),
+            np.ones((2, 6)),
+            np.ones((2, 6)),
+            np.full((2, 6), 0.01),
+            ["A", "A"],
+            pooled,
+        )
     with pytest.raises(ValueError, match="per-cell calibration"):
         damage_score(
             np.ones((2, 6)),
