@@ -705,10 +705,11 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
     t_width = cfg.temperature_bin_width_c
     n_t_bins = int(np.floor((float(all_temperatures.max()) - t_low) / t_width + 1e-9)) + 1
 
-    def binned_cells_for(pool: Pool) -> _Cells:
-        """(sensor, velocity bin x temperature bin) cells of the temperature-binned score."""
+    def binned_cells_for(pool: Pool, cells: _Cells) -> _Cells:
+        """(sensor, velocity bin x temperature bin) cells of the temperature-binned score, from
+        the pool's velocity ``cells``."""
         t_bin = np.floor((pool.temperature_c - t_low) / t_width + 1e-9).astype(np.int64)
-        return _Cells(cells_for(pool).bins * n_t_bins + t_bin, n_bins * n_t_bins, len(groups))
+        return _Cells(cells.bins * n_t_bins + t_bin, n_bins * n_t_bins, len(groups))
 
     m_base = cfg.days_baseline * cfg.trucks_per_day
 
@@ -731,7 +732,7 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
         if healthy_pool_rows is not None:
             hpool = hpool.take(healthy_pool_rows)
         cells = cells_for(hpool)
-        binned_cells = binned_cells_for(hpool) if "score_Tb" in statistics else None
+        binned_cells = binned_cells_for(hpool, cells) if "score_Tb" in statistics else None
         pool_grid = grid if scenario == "confounded" else None
         local = np.random.default_rng([cfg.seed, cutoff_index, zlib.crc32(label.encode())])
         base_index = _exclude_flagged(

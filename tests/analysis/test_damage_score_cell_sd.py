@@ -33,8 +33,9 @@ def test_one_cell_is_students_t_mapped_to_the_normal() -> None:
 
 
 def test_far_tail_keeps_its_precision() -> None:
-    # t = 40 on 3 dof: sf ~ 2e-5, so z ~ 4.1; with 1 - cdf the tail would still be resolvable,
-    # but at t = 1e4 (sf ~ 1e-12) only the lower-tail form stays finite and monotone.
+    # t on 3 dof of about 1e3, 1e4 and 1e5: the largest's tail probability is below float64's
+    # resolution of 1 - cdf (cdf rounds to 1, z to infinity); the lower tail of -|t| keeps all
+    # three finite and in order.
     calibration = ScoreCalibration(1.0, 1.0, 2000, 2, third_cumulant=1.0, per_cell_sd=True)
     qs = []
     for diff in (1.0, 10.0, 100.0):

@@ -11,7 +11,6 @@ import pytest
 from app.demo import WindowLine, reset_database
 from tests.demo import early
 
-ROOT = Path(__file__).resolve().parents[2]
 WINDOW = re.compile(r"window (\S+)–(\S+) UTC\s+passages\s+(\d+)\s+DI\s+(\S+) %.*\[(.+)\]$")
 
 
