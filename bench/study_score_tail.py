@@ -6,9 +6,11 @@ the question with more power, in the study's reference setting (10 Hz pre-filter
 day, 30-day baseline, ``simulator.study``'s pool of crossings): for each of ``--baselines``
 baselines drawn from the pool it calibrates the score on the baseline's own passages
 (``app.analysis.damage_score.calibrate_score``), scores ``--windows`` one-day windows, and
-counts those over ``norm.isf(1/365.25)``, reading ``Q`` with three cumulants (the service's) and
-with two (``third_cumulant=None``, Satterthwaite), at ``--pseudo-windows`` pseudo-windows. It
-prints each baseline's counts and the totals as false alarms per year (target 1). The pool's
+counts those over ``norm.isf(1/365.25)``, reading ``Q`` with three cumulants and the guard (the
+service's), with three cumulants and no guard (``tail_guard=1``, the plug-in reading) and with
+two (``third_cumulant=None``, Satterthwaite, no guard), at ``--pseudo-windows`` pseudo-windows.
+It prints each baseline's counts and the totals as false alarms per year (target 1), and how
+many baselines exceed the stated rate (the guard aims at no more than 1 in 10). The pool's
 crossings are split into ``--pools`` disjoint pools, so pool size can be varied too.
 
 Run: ``.venv/bin/python bench/study_score_tail.py [--crossings 700 --pools 1 --baselines 4
@@ -81,7 +83,8 @@ def main() -> None:
         f" {args.baselines} baselines each, {args.windows} one-day windows per baseline,"
         f" {args.pseudo_windows} pseudo-windows; threshold {threshold:.3f}"
     )
-    totals = {"three": 0, "two": 0}
+    totals = {"guarded": 0, "three": 0, "two": 0}
+    over_stated = dict.fromkeys(totals, 0)
     n_scored = 0
     for p in range(args.pools):
         rows = np.arange(p * rows_per_pool, (p + 1) * rows_per_pool)
@@ -95,33 +98,40 @@ def main() -> None:
             with np.errstate(invalid="ignore", divide="ignore"):
                 var = np.where(n_b >= 2, (sums["ss"][0] - sums["s"][0] * mean_b) / (n_b - 1.0), np.nan)
             sd_b = pooled_residual_sd(n_b, np.sqrt(np.maximum(var, 0.0)))
-            three = calibrate_score(
+            guarded = calibrate_score(
                 d[base], cells.bins[base], TRUCKS_PER_DAY, n_pseudo_windows=args.pseudo_windows, seed=b
             )
+            three = replace(guarded, tail_guard=1.0)
             two = replace(three, third_cumulant=None)
-            counts = {"three": 0, "two": 0}
+            counts = dict.fromkeys(totals, 0)
             for first in range(0, args.windows, 250):
                 index = rng.integers(0, rows.size, (min(250, args.windows - first), TRUCKS_PER_DAY))
                 w = cells.sums(index, d)
                 w_mean = _mean(w["s"], w["n"])
-                for name, calibration in (("three", three), ("two", two)):
+                for name, calibration in (("guarded", guarded), ("three", three), ("two", two)):
                     scores = damage_scores(w["n"], w_mean, n_b, mean_b, sd_b, groups, calibration).score
                     counts[name] += int((scores > threshold).sum())
             for name in totals:
                 totals[name] += counts[name]
+                over_stated[name] += counts[name] > args.windows * alpha
             n_scored += args.windows
             print(
                 f"pool {p} baseline {b}: mean_z2 {three.mean_z2:.3f}, dispersion {three.dispersion:.2f},"
                 f" third cumulant {three.third_cumulant:.1f} (two-moment implied"
-                f" {three.dispersion**2 / three.mean_z2:.1f}); false alarms three {counts['three']},"
-                f" two {counts['two']} of {args.windows}",
+                f" {three.dispersion**2 / three.mean_z2:.1f}), guard {guarded.tail_guard:.4f};"
+                f" false alarms guarded {counts['guarded']}, three {counts['three']}, two {counts['two']}"
+                f" of {args.windows} (stated rate: {args.windows * alpha:.1f})",
                 flush=True,
             )
     per_year = {name: count / n_scored / alpha for name, count in totals.items()}
+    n_baselines = args.pools * args.baselines
     print(
-        f"total: three cumulants {totals['three']} of {n_scored} = {per_year['three']:.2f}/yr,"
-        f" two {totals['two']} = {per_year['two']:.2f}/yr (expected at the target: {n_scored * alpha:.0f},"
-        f" 1.00/yr); 1-min load average {os.getloadavg()[0]:.1f}"
+        f"total: guarded {totals['guarded']} of {n_scored} = {per_year['guarded']:.2f}/yr"
+        f" ({over_stated['guarded']} of {n_baselines} baselines over the stated rate),"
+        f" three cumulants unguarded {totals['three']} = {per_year['three']:.2f}/yr"
+        f" ({over_stated['three']} over), two {totals['two']} = {per_year['two']:.2f}/yr"
+        f" ({over_stated['two']} over); expected at the stated rate: {n_scored * alpha:.0f}, 1.00/yr;"
+        f" 1-min load average {os.getloadavg()[0]:.1f}"
     )
 
 

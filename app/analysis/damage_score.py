@@ -121,6 +121,11 @@ class ScoreCalibration:
         How the cells were standardised (module docstring, 'Per-cell standardisation'): False,
         by each sensor's pooled sd; True, by each cell's own baseline sd through Student's t. A
         score must standardise its cells as its calibration did (`damage_scores` checks).
+    tail_guard : float
+        ``Q`` is divided by it before its tail is read: at least 1, chosen so that with
+        `GUARD_CONFIDENCE` a healthy window's false-alarm rate against this baseline is at most
+        the stated one, whatever the baseline's own sampling error (module docstring, 'The
+        guard'). 1: the plug-in reading (calibrations stored before it existed).
     """
 
     mean_z2: float
@@ -129,6 +134,7 @@ class ScoreCalibration:
     passages_per_window: int
     third_cumulant: float | None = None
     per_cell_sd: bool = False
+    tail_guard: float = 1.0
 
     @property
     def calibrated(self) -> bool:
@@ -375,7 +381,8 @@ def q_upper_tail(q: ArrayLike, n_cells: ArrayLike, calibration: ScoreCalibration
     Three cumulants (module docstring): ``Q ~ c + a chi2(nu)`` with ``a = k3 / (4 k2)``,
     ``nu = 8 k2**3 / k3**2``, ``c = k1 - a nu``, for ``q`` at or above the mean ``k1``; below it
     the two-cumulant lower tail, scaled to meet that reading at ``k1``. Two cumulants throughout
-    (``c = 0``, Satterthwaite) when the calibration has no positive third cumulant.
+    (``c = 0``, Satterthwaite) when the calibration has no positive third cumulant. ``q`` is
+    first divided by the calibration's ``tail_guard``.
 
     Examples
     --------
@@ -384,7 +391,8 @@ def q_upper_tail(q: ArrayLike, n_cells: ArrayLike, calibration: ScoreCalibration
     >>> round(float(q_upper_tail(2.0, 2, UNCALIBRATED)), 4)
     0.3679
     """
-    return _tails(np.asarray(q, dtype=np.float64), np.asarray(n_cells), calibration)[0]
+    q_guarded = np.asarray(q, dtype=np.float64) / calibration.tail_guard
+    return _tails(q_guarded, np.asarray(n_cells), calibration)[0]
 
 
 def _tails(
@@ -429,7 +437,7 @@ def _scores_from_q(
     not lost to ``1 - p`` rounding. Scores are bounded to +-MAX_SCORE on both sides: p = 1 (Q = 0,
     a window identical to its baseline) is a score of minus infinity, which JSON cannot carry.
     """
-    p, lower = _tails(q, k, calibration)
+    p, lower = _tails(q / calibration.tail_guard, k, calibration)
     with np.errstate(divide="ignore", invalid="ignore"):
         score = np.clip(np.where(lower < p, special.ndtri(lower), -special.ndtri(p)), -MAX_SCORE, MAX_SCORE)
     empty = k == 0
@@ -594,6 +602,158 @@ def _passage_cell_matrix(
 
 #: Entries per batch of pseudo-windows (bounds the calibration's memory to tens of MB).
 _CALIBRATION_BATCH_ENTRIES = 2_000_000
+#: Chance that a baseline's guarded false-alarm rate is at most the stated one (module docstring).
+GUARD_CONFIDENCE = 0.9
+#: Bootstrap draws behind a guard.
+GUARD_DRAWS = 200
+
+
+@dataclass(frozen=True)
+class _BaselineCells:
+    """A baseline's passages as `_passage_cell_matrix`, and their cell sums."""
+
+    x: sparse.csr_matrix
+    shape: tuple[int, int, int]  # (3, n_sensors, n_bins): count, sum, sum of squares
+    n_passages: int
+
+    def weighted(self, weights: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Cell sums with each passage counted ``weights[:, i]`` times: shape (n_draws, 3, n_sensors,
+        n_bins) for ``weights`` of shape (n_passages, n_draws)."""
+        return np.asarray(self.x.T @ weights).T.reshape(weights.shape[1], *self.shape)
+
+
+def _baseline_cells(daf: NDArray[np.float64], velocity_bin: NDArray[np.int64]) -> _BaselineCells:
+    _, cell_of_passage = np.unique(velocity_bin, return_inverse=True)
+    n_bins = int(cell_of_passage.max()) + 1
+    x = _passage_cell_matrix(daf, cell_of_passage, n_bins)
+    return _BaselineCells(x, (3, daf.shape[1], n_bins), daf.shape[0])
+
+
+def _mean_var(
+    count: NDArray[np.float64], total: NDArray[np.float64], total_sq: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Each cell's mean and sample variance (ddof=1) from its sums (NaN where undefined)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = total / count
+        var = np.where(count >= 2, (total_sq - total * mean) / (count - 1.0), np.nan)
+    return mean, np.maximum(var, 0.0)
+
+
+def _cumulants(
+    qs: NDArray[np.float64], ks: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """(mean_z2, dispersion, third_cumulant) of `calibrate_score` from pseudo-windows' ``Q`` and
+    ``k``, along the last axis (so a stack of resamples is one call)."""
+    k_total = ks.sum(axis=-1)
+    mean_z2 = qs.sum(axis=-1) / k_total
+    excess = qs - mean_z2[..., None] * ks
+    dispersion = np.maximum((excess**2).sum(axis=-1) / (2.0 * k_total), 1e-6)
+    return mean_z2, dispersion, (excess**3).sum(axis=-1) / (8.0 * k_total)
+
+
+def _q_quantile(
+    alpha: float,
+    n_cells: float,
+    mean_z2: NDArray[np.float64],
+    dispersion: NDArray[np.float64],
+    third_cumulant: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """The healthy ``Q`` over ``n_cells`` cells exceeded with probability ``alpha``, as `_tails`
+    reads it (three cumulants where the third is positive, else two)."""
+    k1 = mean_z2 * n_cells
+    k2 = 2.0 * dispersion * n_cells
+    k3 = 8.0 * np.where(third_cumulant > 0, third_cumulant, np.nan) * n_cells
+    scale = k3 / (4.0 * k2)
+    dof = 8.0 * k2**3 / k3**2
+    three = k1 - scale * dof + scale * stats.chi2.isf(alpha, dof)
+    two = k2 / (2.0 * k1) * stats.chi2.isf(alpha, 2.0 * k1**2 / k2)
+    return np.asarray(np.where(np.isfinite(three), three, two))
+
+
+def _baseline_error_ratios(
+    cells: _BaselineCells,
+    passages_per_window: int,
+    n_draws: int,
+    rng: np.random.Generator,
+    min_window_passages: int,
+    min_baseline_passages: int,
+    per_cell_sd: bool,
+) -> NDArray[np.float64]:
+    """Bootstrap draws of ``E[Q]`` of real windows over ``E[Q]`` of the baseline's pseudo-windows.
+
+    In each draw the baseline's passages are resampled (Poisson(1) counts) into a baseline*,
+    and the baseline stands for the population: windows drawn from the population meet the
+    baseline*'s cell means and sds, while pseudo-windows of the baseline* meet its own scatter
+    (module docstring, 'The guard'). Per cell, with ``n_w`` the window's expected passages::
+
+        real = (s**2 / n_w + (m* - m)**2) / (sd*_z**2 (1/n_w + 1/n*))
+        pseudo = (s*^2 / n_w + s*^2 / n*) / (sd*_z**2 (1/n_w + 1/n*))
+
+    (``sd*_z`` the baseline*'s pooled or per-cell sd), each weighed by the chance that a window
+    uses the cell.
+    """
+    count, total, total_sq = cells.weighted(np.ones((cells.n_passages, 1)))[0]
+    mean, var = _mean_var(count, total, total_sq)
+    share = count / cells.n_passages
+    window_count = np.maximum(passages_per_window * share, 1e-12)
+    in_window = stats.binom.sf(min_window_passages - 1, passages_per_window, share)
+    batch = max(1, _CALIBRATION_BATCH_ENTRIES // int(np.prod(cells.shape)))
+    ratios = []
+    for first in range(0, n_draws, batch):
+        size = min(batch, n_draws - first)
+        weights = rng.poisson(1.0, (cells.n_passages, size)).astype(np.float64)
+        d_count, d_total, d_sq = np.moveaxis(cells.weighted(weights), 1, 0)
+        d_mean, d_var = _mean_var(d_count, d_total, d_sq)
+        sd_var = d_var if per_cell_sd else pooled_residual_sd(d_count, np.sqrt(d_var))[..., None] ** 2
+        with np.errstate(invalid="ignore", divide="ignore"):
+            v = sd_var * (1.0 / window_count + 1.0 / d_count)
+            real = (var / window_count + (d_mean - mean) ** 2) / v
+            pseudo = d_var * (1.0 / window_count + 1.0 / d_count) / v
+        used = (
+            (d_count >= max(min_baseline_passages, 3 if per_cell_sd else 1))
+            & np.isfinite(real)
+            & np.isfinite(pseudo)
+            & (sd_var > 0)
+        )
+        weight = np.where(used, in_window, 0.0)
+        ratios.append(
+            (weight * np.where(used, real, 0.0)).sum(axis=(1, 2))
+            / (weight * np.where(used, pseudo, 0.0)).sum(axis=(1, 2))
+        )
+    return np.concatenate(ratios)
+
+
+def _tail_guard(
+    cells: _BaselineCells,
+    qs: NDArray[np.float64],
+    ks: NDArray[np.float64],
+    passages_per_window: int,
+    alpha: float,
+    confidence: float,
+    rng: np.random.Generator,
+    min_window_passages: int,
+    min_baseline_passages: int,
+    per_cell_sd: bool,
+) -> float:
+    """The guard (module docstring): the ``confidence`` quantile over bootstrap draws of the
+    factor by which the threshold of ``Q`` must rise so that the draw's false-alarm probability
+    is at most ``alpha``; at least 1."""
+    n_cells = float(ks.mean())
+    q_stated = _q_quantile(alpha, n_cells, *(np.asarray(c) for c in _cumulants(qs, ks)))
+    resampled = rng.integers(0, qs.size, (GUARD_DRAWS, qs.size))
+    q_estimated = _q_quantile(alpha, n_cells, *_cumulants(qs[resampled], ks[resampled]))
+    population_over_baseline = _baseline_error_ratios(
+        cells,
+        passages_per_window,
+        GUARD_DRAWS,
+        rng,
+        min_window_passages,
+        min_baseline_passages,
+        per_cell_sd,
+    )
+    needed = population_over_baseline * q_stated / q_estimated
+    needed = needed[np.isfinite(needed)]
+    return max(1.0, float(np.quantile(needed, confidence))) if needed.size else 1.0
 
 
 def calibrate_score(
@@ -606,8 +766,10 @@ def calibrate_score(
     min_window_passages: int = 1,
     min_baseline_passages: int = 3,
     per_cell_sd: bool = False,
+    false_alarm_probability_per_window: float = 1.0 / 365.25,
+    guard_confidence: float | None = GUARD_CONFIDENCE,
 ) -> ScoreCalibration:
-    """Measure the score's healthy cumulants on a baseline's own passages.
+    """Measure the score's healthy cumulants on a baseline's own passages, and their guard.
 
     Each pseudo-window draws ``passages_per_window`` of the baseline's passages at random; the
     others are its baseline (so the two never share a passage, as a real window and its
@@ -631,6 +793,10 @@ def calibrate_score(
         As in `damage_score`.
     per_cell_sd : bool
         Standardise each cell by its own sd (module docstring); the calibration records it.
+    false_alarm_probability_per_window : float
+        The stated rate per window (`false_alarm_probability`), which the guard holds.
+    guard_confidence : float or None
+        Confidence of the guard (module docstring, 'The guard'); None: no guard (1).
 
     Returns
     -------
@@ -639,51 +805,76 @@ def calibrate_score(
     """
     values = np.asarray(daf, dtype=np.float64)
     bins = np.asarray(velocity_bin, dtype=np.int64)
-    n_passages = values.shape[0]
     m = int(passages_per_window)
-    if m < 1 or n_passages < 2 * m or n_pseudo_windows < 1:
+    if m < 1 or values.shape[0] < 2 * m or n_pseudo_windows < 1:
         return replace(UNCALIBRATED, per_cell_sd=per_cell_sd)
-    _, cell_of_passage = np.unique(bins, return_inverse=True)
-    n_bins = int(cell_of_passage.max()) + 1
-    n_sensors = values.shape[1]
-    shape = (3, n_sensors, n_bins)
-    x = _passage_cell_matrix(values, cell_of_passage, n_bins)
-    all_count, all_sum, all_sq = np.asarray(x.sum(axis=0)).reshape(shape)
+    cells = _baseline_cells(values, bins)
     rng = np.random.default_rng(seed)
+    qs, ks = _pseudo_window_q(
+        cells, m, n_pseudo_windows, rng, min_window_passages, min_baseline_passages, per_cell_sd
+    )
+    if ks.sum() == 0:
+        return replace(UNCALIBRATED, per_cell_sd=per_cell_sd)
+    mean_z2, dispersion, third_cumulant = (float(c) for c in _cumulants(qs, ks))
+    guard = 1.0
+    if guard_confidence is not None:
+        guard = _tail_guard(
+            cells,
+            qs,
+            ks,
+            m,
+            false_alarm_probability_per_window,
+            guard_confidence,
+            rng,
+            min_window_passages,
+            min_baseline_passages,
+            per_cell_sd,
+        )
+    return ScoreCalibration(
+        mean_z2=mean_z2,
+        dispersion=dispersion,
+        n_pseudo_windows=n_pseudo_windows,
+        passages_per_window=m,
+        third_cumulant=third_cumulant,
+        per_cell_sd=per_cell_sd,
+        tail_guard=guard,
+    )
+
+
+def _pseudo_window_q(
+    cells: _BaselineCells,
+    passages_per_window: int,
+    n_pseudo_windows: int,
+    rng: np.random.Generator,
+    min_window_passages: int,
+    min_baseline_passages: int,
+    per_cell_sd: bool,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``Q`` and ``k`` of each of `calibrate_score`'s pseudo-windows."""
+    m = passages_per_window
+    x = cells.x
+    all_count, all_sum, all_sq = np.asarray(x.sum(axis=0)).reshape(cells.shape)
     batch = max(1, min(_CALIBRATION_BATCH_ENTRIES // x.shape[1], _CALIBRATION_BATCH_ENTRIES // m))
     qs = np.empty(n_pseudo_windows)
     ks = np.empty(n_pseudo_windows)
     for first in range(0, n_pseudo_windows, batch):
         size = min(batch, n_pseudo_windows - first)
-        chosen = np.stack([rng.choice(n_passages, size=m, replace=False) for _ in range(size)])
+        chosen = np.stack([rng.choice(cells.n_passages, size=m, replace=False) for _ in range(size)])
         incidence = sparse.csr_matrix(
-            (np.ones(size * m), chosen.ravel(), np.arange(0, size * m + 1, m)), shape=(size, n_passages)
+            (np.ones(size * m), chosen.ravel(), np.arange(0, size * m + 1, m)),
+            shape=(size, cells.n_passages),
         )
-        sums = (incidence @ x).toarray().reshape(size, *shape)
-        w_count, w_sum, w_sq = sums[:, 0], sums[:, 1], sums[:, 2]
-        b_count, b_sum, b_sq = all_count - w_count, all_sum - w_sum, all_sq - w_sq
+        sums = (incidence @ x).toarray().reshape(size, *cells.shape)
+        w_count, w_sum = sums[:, 0], sums[:, 1]
+        b_count, b_sum, b_sq = all_count - w_count, all_sum - w_sum, all_sq - sums[:, 2]
         with np.errstate(invalid="ignore", divide="ignore"):
             w_mean = w_sum / w_count
-            b_mean = b_sum / b_count
-            b_var = np.where(b_count >= 2, (b_sq - b_sum * b_mean) / (b_count - 1.0), np.nan)
-        cell_sd = np.sqrt(np.maximum(b_var, 0.0))
+        b_mean, b_var = _mean_var(b_count, b_sum, b_sq)
+        cell_sd = np.sqrt(b_var)
         sd = cell_sd if per_cell_sd else pooled_residual_sd(b_count, cell_sd)  # else (size, n_sensors)
         z, used = _cell_z(
             w_count, w_mean, b_count, b_mean, sd, min_window_passages, min_baseline_passages, per_cell_sd
         )
         qs[first : first + size] = (z**2).sum(axis=(1, 2))
         ks[first : first + size] = used.sum(axis=(1, 2))
-    if ks.sum() == 0:
-        return replace(UNCALIBRATED, per_cell_sd=per_cell_sd)
-    mean_z2 = float(qs.sum() / ks.sum())
-    excess = qs - mean_z2 * ks
-    dispersion = float((excess**2).sum() / (2.0 * ks.sum()))
-    third_cumulant = float((excess**3).sum() / (8.0 * ks.sum()))
-    return ScoreCalibration(
-        mean_z2=mean_z2,
-        dispersion=max(dispersion, 1e-6),
-        n_pseudo_windows=n_pseudo_windows,
-        passages_per_window=m,
-        third_cumulant=third_cumulant,
-        per_cell_sd=per_cell_sd,
-    )
+    return qs, ks
