@@ -6,6 +6,7 @@ scratch, without the accumulators, so tests can check that both agree.
 
 from __future__ import annotations
 
+import dataclasses
 from collections import defaultdict
 
 import numpy as np
@@ -73,10 +74,10 @@ def score_from_scratch(session: Session, bridge: Bridge, baseline_id: int) -> di
     under the key ``"calibration"``.
     """
     from app.analysis.damage_score import (
-        ScoreCalibration,
         calibrate_score,
         damage_score,
         di_noise_floor_percent,
+        false_alarm_probability,
         pooled_residual_sd,
     )
     from app.db.models import BaselineMember
@@ -100,15 +101,14 @@ def score_from_scratch(session: Session, bridge: Bridge, baseline_id: int) -> di
     from app.services.baselines import SCORE_CALIBRATION_SEED, SCORE_PSEUDO_WINDOWS
 
     calibration = calibrate_score(
-        daf_matrix, member_bins, m, n_pseudo_windows=SCORE_PSEUDO_WINDOWS, seed=SCORE_CALIBRATION_SEED
-    )
-    calibration = ScoreCalibration(
-        calibration.mean_z2,
-        calibration.dispersion,
-        calibration.n_pseudo_windows,
+        daf_matrix,
+        member_bins,
         m,
-        calibration.third_cumulant,
+        n_pseudo_windows=SCORE_PSEUDO_WINDOWS,
+        seed=SCORE_CALIBRATION_SEED,
+        false_alarm_probability_per_window=false_alarm_probability(bridge.window_s),
     )
+    calibration = dataclasses.replace(calibration, passages_per_window=m)
 
     rows = session.execute(
         select(Passage.measured_at, Passage.velocity_bin, PassageDaf.sensor_id, PassageDaf.daf)

@@ -61,6 +61,28 @@ normal DAFs within a cell, and each cell's sd carries its own sampling error, sh
 window compared with that baseline, so one baseline's false-alarm rate spreads more than with
 the pooled sd (docs/detection.md gives both).
 
+The guard (``tail_guard``). The cumulants describe ``Q`` averaged over baselines, and a threshold
+read from them holds the stated rate on average: one baseline's rate is another matter. Its
+pseudo-windows are drawn from its own passages, so they meet the baseline's own scatter, while
+real windows meet the population's; a baseline that happened to scatter a little less than the
+population alarms more often than stated, and the cumulants' own sampling
+error (2,000 pseudo-windows) adds to it. In ``shm-sim study``'s reference setting the unguarded
+reading gave 14 to 67 false alarms in 10,000 one-day windows against 27.4 stated, 5 of 8
+baselines over the stated rate (``bench/study_score_tail.py``). This is the estimated-parameter
+problem of control charts, and the remedy here is Gandy and Kvaloy's (2013, Scand. J. Stat. 40,
+647-668): bootstrap the Phase I data and raise the threshold until the conditional false-alarm
+rate is at most the stated one with a chosen confidence. Each of `GUARD_DRAWS` draws resamples
+(a) the baseline's passages, the baseline standing for the population, giving the ratio of real
+windows' ``E[Q]`` to its pseudo-windows' (`_baseline_error_ratios`, ``Q`` scaling with it), and
+(b) the pseudo-windows, giving the cumulants' error; the factor the draw's threshold needs is
+``ratio * q_stated / q_drawn`` at the stated per-window probability, and the guard is its
+`GUARD_CONFIDENCE` (90 %) quantile, at least 1. A window's ``Q`` is divided by the guard before
+its tail is read, so the threshold stays ``norm.isf(alpha)`` and the score stays comparable across
+bridges; a healthy window's score sits a little below N(0, 1) (docs/detection.md gives its
+mean). Measured: 1 of 8 baselines over the stated rate, 0.59 false alarms a year
+over 80,000 windows, against 1.20 unguarded. With ``per_cell_sd`` the guard covers (b) only:
+the cells' own sd error is what the t-to-z mapping weighs, and (a)'s model would count it twice.
+
 The noise floor. With the same model, a healthy cell's ``|m_w - m_b|`` has the expectation
 ``sqrt(2/pi) * sigma_s * sqrt(1/n_w + 1/n_b)``; put through equation (10)'s averaging over the
 cells the DI uses, this is the DI a healthy bridge shows with this window's cell counts.
@@ -76,6 +98,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import sparse, special, stats
 
 __all__ = [
+    "GUARD_CONFIDENCE",
     "MIN_PSEUDO_WINDOWS",
     "UNCALIBRATED",
     "DamageScore",
@@ -677,7 +700,6 @@ def _baseline_error_ratios(
     rng: np.random.Generator,
     min_window_passages: int,
     min_baseline_passages: int,
-    per_cell_sd: bool,
 ) -> NDArray[np.float64]:
     """Bootstrap draws of ``E[Q]`` of real windows over ``E[Q]`` of the baseline's pseudo-windows.
 
@@ -689,8 +711,8 @@ def _baseline_error_ratios(
         real = (s**2 / n_w + (m* - m)**2) / (sd*_z**2 (1/n_w + 1/n*))
         pseudo = (s*^2 / n_w + s*^2 / n*) / (sd*_z**2 (1/n_w + 1/n*))
 
-    (``sd*_z`` the baseline*'s pooled or per-cell sd), each weighed by the chance that a window
-    uses the cell.
+    (``sd*_z`` the baseline*'s pooled sd of the cell's sensor), each weighed by the chance that a
+    window uses the cell.
     """
     count, total, total_sq = cells.weighted(np.ones((cells.n_passages, 1)))[0]
     mean, var = _mean_var(count, total, total_sq)
@@ -704,17 +726,12 @@ def _baseline_error_ratios(
         weights = rng.poisson(1.0, (cells.n_passages, size)).astype(np.float64)
         d_count, d_total, d_sq = np.moveaxis(cells.weighted(weights), 1, 0)
         d_mean, d_var = _mean_var(d_count, d_total, d_sq)
-        sd_var = d_var if per_cell_sd else pooled_residual_sd(d_count, np.sqrt(d_var))[..., None] ** 2
+        sd_var = pooled_residual_sd(d_count, np.sqrt(d_var))[..., None] ** 2
         with np.errstate(invalid="ignore", divide="ignore"):
             v = sd_var * (1.0 / window_count + 1.0 / d_count)
             real = (var / window_count + (d_mean - mean) ** 2) / v
             pseudo = d_var * (1.0 / window_count + 1.0 / d_count) / v
-        used = (
-            (d_count >= max(min_baseline_passages, 3 if per_cell_sd else 1))
-            & np.isfinite(real)
-            & np.isfinite(pseudo)
-            & (sd_var > 0)
-        )
+        used = (d_count >= min_baseline_passages) & np.isfinite(real) & np.isfinite(pseudo) & (sd_var > 0)
         weight = np.where(used, in_window, 0.0)
         ratios.append(
             (weight * np.where(used, real, 0.0)).sum(axis=(1, 2))
@@ -742,14 +759,15 @@ def _tail_guard(
     q_stated = _q_quantile(alpha, n_cells, *(np.asarray(c) for c in _cumulants(qs, ks)))
     resampled = rng.integers(0, qs.size, (GUARD_DRAWS, qs.size))
     q_estimated = _q_quantile(alpha, n_cells, *_cumulants(qs[resampled], ks[resampled]))
-    population_over_baseline = _baseline_error_ratios(
-        cells,
-        passages_per_window,
-        GUARD_DRAWS,
-        rng,
-        min_window_passages,
-        min_baseline_passages,
-        per_cell_sd,
+    # With each cell's own sd the baseline's error is mostly its cells' sd error, which the
+    # t-to-z mapping already weighs (on average over baselines); the ratio below, which ignores
+    # that mapping, would count it again. Such a guard covers the cumulants' error only.
+    population_over_baseline = (
+        np.ones(GUARD_DRAWS)
+        if per_cell_sd
+        else _baseline_error_ratios(
+            cells, passages_per_window, GUARD_DRAWS, rng, min_window_passages, min_baseline_passages
+        )
     )
     needed = population_over_baseline * q_stated / q_estimated
     needed = needed[np.isfinite(needed)]

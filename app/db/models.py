@@ -318,6 +318,8 @@ class Baseline(Base):
     score_passages_per_window: Mapped[int | None] = mapped_column(Integer, nullable=True)
     # k3[Q] / (8 k); null on baselines calibrated before it was measured (two-cumulant reading).
     score_third_cumulant: Mapped[float | None] = mapped_column(Float, nullable=True)
+    # Q is divided by it before its tail is read; null on baselines calibrated before (1).
+    score_tail_guard: Mapped[float | None] = mapped_column(Float, nullable=True)
     false_alarms_per_year: Mapped[float] = mapped_column(Float, default=1.0, server_default="1.0")
 
     bins: Mapped[list[BaselineBin]] = relationship(

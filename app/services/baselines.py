@@ -8,6 +8,7 @@ import numpy as np
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from app.alerts.indicators import false_alarm_probability_of
 from app.analysis.damage_index import mean_and_std_from_sums
 from app.analysis.damage_score import calibrate_score
 from app.db.models import Baseline, BaselineBin, Bridge
@@ -84,13 +85,23 @@ def calibrate(session: Session, bridge: Bridge, baseline: Baseline) -> None:
     daf, velocity_bin = member_daf_matrix(session, baseline.id, [s.id for s in bridge.sensors])
     m = passages_per_window(len(daf), bridge.window_s, baseline.period_start, baseline.period_end)
     result = calibrate_score(
-        daf, velocity_bin, m, n_pseudo_windows=SCORE_PSEUDO_WINDOWS, seed=SCORE_CALIBRATION_SEED
+        daf,
+        velocity_bin,
+        m,
+        n_pseudo_windows=SCORE_PSEUDO_WINDOWS,
+        seed=SCORE_CALIBRATION_SEED,
+        false_alarm_probability_per_window=false_alarm_probability_of(baseline, bridge.window_s),
     )
     store_calibration(
         session,
         baseline,
         ScoreCalibrationRow(
-            result.mean_z2, result.dispersion, result.n_pseudo_windows, m, result.third_cumulant
+            result.mean_z2,
+            result.dispersion,
+            result.n_pseudo_windows,
+            m,
+            result.third_cumulant,
+            result.tail_guard,
         ),
     )
 

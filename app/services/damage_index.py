@@ -221,7 +221,12 @@ def calibration_of(bins: BinArrays) -> ScoreCalibration:
     if c is None:
         return UNCALIBRATED
     return ScoreCalibration(
-        c.mean_z2, c.dispersion, c.n_pseudo_windows, c.passages_per_window, c.third_cumulant
+        c.mean_z2,
+        c.dispersion,
+        c.n_pseudo_windows,
+        c.passages_per_window,
+        c.third_cumulant,
+        tail_guard=c.tail_guard if c.tail_guard is not None else 1.0,
     )
 
 

@@ -34,6 +34,7 @@ class CalibrationView:
     mean_z2: float | None
     dispersion: float | None
     third_cumulant: float | None
+    tail_guard: float | None
     n_pseudo_windows: int
     passages_per_window: int
     false_alarms_per_year: float
@@ -48,6 +49,7 @@ def calibration_view(bridge: Bridge, baseline: Baseline) -> CalibrationView:
         mean_z2=baseline.score_mean_z2,
         dispersion=baseline.score_dispersion,
         third_cumulant=baseline.score_third_cumulant,
+        tail_guard=baseline.score_tail_guard,
         n_pseudo_windows=n_pseudo,
         passages_per_window=baseline.score_passages_per_window or 0,
         false_alarms_per_year=baseline.false_alarms_per_year if baseline.false_alarms_per_year else 1.0,

@@ -390,6 +390,7 @@ def _binned_baseline(
     m_window: int,
     seed: int,
     with_pooled: bool,
+    alpha: float,
 ) -> _BinnedBaseline:
     """The temperature-binned baseline; ``with_pooled`` adds the sensors' pooled sd and its
     calibration, for the comparison that shows why each cell keeps its own."""
@@ -404,11 +405,17 @@ def _binned_baseline(
         n_pseudo_windows=cfg.pseudo_windows,
         seed=seed,
         per_cell_sd=True,
+        false_alarm_probability_per_window=alpha,
     )
     if not with_pooled:
         return _BinnedBaseline(n, mean, cell_sd, calibration)
     pooled = calibrate_score(
-        daf[rows], cells.bins[rows], m_window, n_pseudo_windows=cfg.pseudo_windows, seed=seed
+        daf[rows],
+        cells.bins[rows],
+        m_window,
+        n_pseudo_windows=cfg.pseudo_windows,
+        seed=seed,
+        false_alarm_probability_per_window=alpha,
     )
     return _BinnedBaseline(n, mean, cell_sd, calibration, pooled_residual_sd(n, cell_sd), pooled)
 
@@ -422,28 +429,35 @@ def _baseline(
     m_window: int,
     with_temperature: bool,
     rng_seed: int,
+    alpha: float,
     binned_cells: _Cells | None = None,
     with_pooled_binned: bool = False,
 ) -> _Baseline:
+    """The baseline of ``index``'s passages; its calibrations' guards hold the per-window
+    false-alarm probability ``alpha``."""
     daf = pool.daf[:, cutoff, :]
     sums = cells.sums(index[None, :], daf, pool.temperature_c if with_temperature else None)
     n, s, ss = sums["n"][0], sums["s"][0], sums["ss"][0]
     mean, cell_sd = _cell_moments(n, s, ss)
     sd = pooled_residual_sd(n, cell_sd)
     rows = index[index >= 0]
-    calibration = calibrate_score(
-        daf[rows], cells.bins[rows], m_window, n_pseudo_windows=cfg.pseudo_windows, seed=rng_seed
+    calibrate = functools.partial(
+        calibrate_score,
+        n_pseudo_windows=cfg.pseudo_windows,
+        seed=rng_seed,
+        false_alarm_probability_per_window=alpha,
     )
+    calibration = calibrate(daf[rows], cells.bins[rows], m_window)
     temp_model = calibration_temp = None
     if with_temperature:
         temp_model = fit_temperature_model(n, sums["st"][0], sums["stt"][0], s, sums["std"][0], ss)
         detrended = detrended_daf(daf[rows], pool.temperature_c[rows], cells.bins[rows], temp_model)
-        calibration_temp = calibrate_score(
-            detrended, cells.bins[rows], m_window, n_pseudo_windows=cfg.pseudo_windows, seed=rng_seed
-        )
+        calibration_temp = calibrate(detrended, cells.bins[rows], m_window)
     binned = None
     if binned_cells is not None:
-        binned = _binned_baseline(cfg, binned_cells, daf, index, m_window, rng_seed, with_pooled_binned)
+        binned = _binned_baseline(
+            cfg, binned_cells, daf, index, m_window, rng_seed, with_pooled_binned, alpha
+        )
     return _Baseline(n, mean, sd, calibration, temp_model, calibration_temp, binned)
 
 
@@ -741,6 +755,7 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
         for days in cfg.window_days if scenario == "reference" else cfg.confounded_window_days:
             m = days * cfg.trucks_per_day
             m_kept = round(m * (1.0 - (cfg.multiple_presence_share if scenario == "confounded" else 0.0)))
+            alpha = days / 365.25
             base = _baseline(
                 cfg,
                 cells,
@@ -750,6 +765,7 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
                 m_kept,
                 with_temperature,
                 cfg.seed + days,
+                alpha,
                 binned_cells,
                 "score_Tp" in statistics,
             )
@@ -757,7 +773,6 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
             f1_base = _f1_baseline(
                 hpool, base_index, m_kept, cfg.pseudo_windows, cfg.seed + days, with_temperature
             )
-            alpha = days / 365.25
             h_index = _exclude_flagged(
                 _draw_index(local, hpool, cfg.healthy_windows, m, window_targets, pool_grid), hpool, exclusion
             )

@@ -67,6 +67,8 @@ def test_stored_score_equals_scratch_and_separates_damage(factory, database_url:
         assert baseline.score_mean_z2 == pytest.approx(calibration.mean_z2, rel=1e-9)
         assert baseline.score_dispersion == pytest.approx(calibration.dispersion, rel=1e-9)
         assert baseline.score_third_cumulant == pytest.approx(calibration.third_cumulant, rel=1e-9)
+        assert baseline.score_tail_guard == pytest.approx(calibration.tail_guard, rel=1e-9)
+        assert baseline.score_tail_guard >= 1.0
         windows = _stored(session, bridge_id)
         assert set(scratch) == set(windows)
         for start, window in windows.items():

@@ -60,6 +60,12 @@ class ScoreCalibrationRead(BaseModel):
         description="Third cumulant of Q / (8 per cell): 1 for independent sensors; with it the score "
         "reads Q's heavier upper tail (null: calibrated before it was measured, two cumulants used).",
     )
+    tail_guard: float | None = Field(
+        default=None,
+        description="Q is divided by it before its tail is read (at least 1): with 90 % confidence it "
+        "holds this baseline's false-alarm rate to the stated one despite the baseline's own sampling "
+        "error (null: calibrated before the guard existed, read as 1).",
+    )
     n_pseudo_windows: int = Field(description="Healthy pseudo-windows drawn from the baseline's passages.")
     passages_per_window: int = Field(description="Passages per pseudo-window: the bridge's usual window.")
     false_alarms_per_year: float = Field(description="Stated false-alarm rate per bridge-year.")

@@ -73,6 +73,7 @@ class ScoreCalibrationRow:
     n_pseudo_windows: int
     passages_per_window: int
     third_cumulant: float | None = None  # None: calibrated before it was measured
+    tail_guard: float | None = None  # None: calibrated before the guard existed (1)
 
 
 @dataclass(frozen=True)
@@ -105,11 +106,12 @@ def baseline_bin_arrays(session: Session, baseline_id: int) -> BinArrays | None:
             Baseline.score_n_pseudo_windows,
             Baseline.score_passages_per_window,
             Baseline.score_third_cumulant,
+            Baseline.score_tail_guard,
         ).where(Baseline.id == baseline_id)
     ).first()
     if head is None:
         return None
-    vehicle_class, mean_z2, dispersion, n_pseudo, per_window, third = head
+    vehicle_class, mean_z2, dispersion, n_pseudo, per_window, third, guard = head
     b = BaselineBin
     portable = select(b.sensor_id, b.velocity_bin, b.count, b.mean_daf, b.std_daf).where(
         b.baseline_id == baseline_id
@@ -128,6 +130,7 @@ def baseline_bin_arrays(session: Session, baseline_id: int) -> BinArrays | None:
             int(n_pseudo or 0),
             int(per_window or 0),
             None if third is None else float(third),
+            None if guard is None else float(guard),
         )
         if mean_z2 is not None and dispersion is not None
         else None
@@ -274,6 +277,7 @@ def store_calibration(session: Session, baseline: Baseline, calibration: ScoreCa
     baseline.score_n_pseudo_windows = calibration.n_pseudo_windows
     baseline.score_passages_per_window = calibration.passages_per_window
     baseline.score_third_cumulant = calibration.third_cumulant
+    baseline.score_tail_guard = calibration.tail_guard
 
 
 def replace_bins(session: Session, baseline_id: int, bins: Sequence[BaselineBin]) -> None:
