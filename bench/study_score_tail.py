@@ -35,7 +35,7 @@ import numpy as np
 from scipy import stats
 
 from app.analysis.binning import velocity_bins
-from app.analysis.damage_score import calibrate_score, damage_scores, pooled_residual_sd
+from app.analysis.damage_score import GUARD_CONFIDENCE, calibrate_score, damage_scores, pooled_residual_sd
 from app.analysis.static_estimate import filter_span_samples
 from simulator import scenario as scen
 from simulator.study.config import DEFAULT_CUTOFF_HZ, HEALTHY, StudyConfig
@@ -55,6 +55,12 @@ def main() -> None:
     parser.add_argument("--windows", type=int, default=10_000, help="one-day windows per baseline")
     parser.add_argument("--pseudo-windows", type=int, default=2000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--guard-confidence",
+        type=float,
+        action="append",
+        help=f"guard confidences to compare (repeatable; default {GUARD_CONFIDENCE}, the service's)",
+    )
     args = parser.parse_args()
 
     cfg = StudyConfig(seed=args.seed, cutoffs_hz=(DEFAULT_CUTOFF_HZ,), cutoff_hz=DEFAULT_CUTOFF_HZ)
@@ -83,7 +89,9 @@ def main() -> None:
         f" {args.baselines} baselines each, {args.windows} one-day windows per baseline,"
         f" {args.pseudo_windows} pseudo-windows; threshold {threshold:.3f}"
     )
-    totals = {"guarded": 0, "three": 0, "two": 0}
+    confidences = args.guard_confidence or [GUARD_CONFIDENCE]
+    guarded_names = [f"guarded {c:g}" for c in confidences]
+    totals = dict.fromkeys([*guarded_names, "three", "two"], 0)
     over_stated = dict.fromkeys(totals, 0)
     n_scored = 0
     for p in range(args.pools):
@@ -98,17 +106,25 @@ def main() -> None:
             with np.errstate(invalid="ignore", divide="ignore"):
                 var = np.where(n_b >= 2, (sums["ss"][0] - sums["s"][0] * mean_b) / (n_b - 1.0), np.nan)
             sd_b = pooled_residual_sd(n_b, np.sqrt(np.maximum(var, 0.0)))
-            guarded = calibrate_score(
-                d[base], cells.bins[base], TRUCKS_PER_DAY, n_pseudo_windows=args.pseudo_windows, seed=b
-            )
-            three = replace(guarded, tail_guard=1.0)
+            guarded = {
+                name: calibrate_score(
+                    d[base],
+                    cells.bins[base],
+                    TRUCKS_PER_DAY,
+                    n_pseudo_windows=args.pseudo_windows,
+                    seed=b,
+                    guard_confidence=c,
+                )
+                for name, c in zip(guarded_names, confidences, strict=True)
+            }
+            three = replace(guarded[guarded_names[0]], tail_guard=1.0)
             two = replace(three, third_cumulant=None)
             counts = dict.fromkeys(totals, 0)
             for first in range(0, args.windows, 250):
                 index = rng.integers(0, rows.size, (min(250, args.windows - first), TRUCKS_PER_DAY))
                 w = cells.sums(index, d)
                 w_mean = _mean(w["s"], w["n"])
-                for name, calibration in (("guarded", guarded), ("three", three), ("two", two)):
+                for name, calibration in (*guarded.items(), ("three", three), ("two", two)):
                     scores = damage_scores(w["n"], w_mean, n_b, mean_b, sd_b, groups, calibration).score
                     counts[name] += int((scores > threshold).sum())
             for name in totals:
@@ -118,19 +134,23 @@ def main() -> None:
             print(
                 f"pool {p} baseline {b}: mean_z2 {three.mean_z2:.3f}, dispersion {three.dispersion:.2f},"
                 f" third cumulant {three.third_cumulant:.1f} (two-moment implied"
-                f" {three.dispersion**2 / three.mean_z2:.1f}), guard {guarded.tail_guard:.4f};"
-                f" false alarms guarded {counts['guarded']}, three {counts['three']}, two {counts['two']}"
-                f" of {args.windows} (stated rate: {args.windows * alpha:.1f})",
+                f" {three.dispersion**2 / three.mean_z2:.1f}), guards"
+                f" {', '.join(f'{g.tail_guard:.4f}' for g in guarded.values())}; false alarms "
+                + ", ".join(f"{name} {count}" for name, count in counts.items())
+                + f" of {args.windows} (stated rate: {args.windows * alpha:.1f})",
                 flush=True,
             )
     per_year = {name: count / n_scored / alpha for name, count in totals.items()}
     n_baselines = args.pools * args.baselines
+    names = {**{n: n for n in guarded_names}, "three": "three cumulants unguarded", "two": "two unguarded"}
     print(
-        f"total: guarded {totals['guarded']} of {n_scored} = {per_year['guarded']:.2f}/yr"
-        f" ({over_stated['guarded']} of {n_baselines} baselines over the stated rate),"
-        f" three cumulants unguarded {totals['three']} = {per_year['three']:.2f}/yr"
-        f" ({over_stated['three']} over), two {totals['two']} = {per_year['two']:.2f}/yr"
-        f" ({over_stated['two']} over); expected at the stated rate: {n_scored * alpha:.0f}, 1.00/yr;"
+        "total: "
+        + ", ".join(
+            f"{label} {totals[n]} of {n_scored} = {per_year[n]:.2f}/yr ({over_stated[n]} of {n_baselines}"
+            " baselines over the stated rate)"
+            for n, label in names.items()
+        )
+        + f"; expected at the stated rate: {n_scored * alpha:.0f}, 1.00/yr;"
         f" 1-min load average {os.getloadavg()[0]:.1f}"
     )
 

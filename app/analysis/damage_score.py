@@ -67,8 +67,9 @@ pseudo-windows are drawn from its own passages, so they meet the baseline's own 
 real windows meet the population's; a baseline that happened to scatter a little less than the
 population alarms more often than stated, and the cumulants' own sampling
 error (2,000 pseudo-windows) adds to it. In ``shm-sim study``'s reference setting the unguarded
-reading gave 14 to 67 false alarms in 10,000 one-day windows against 27.4 stated, 5 of 8
-baselines over the stated rate (``bench/study_score_tail.py``). This is the estimated-parameter
+reading gave 5 to 62 false alarms in 10,000 one-day windows against 27.4 stated, 9 of 16
+baselines over the stated rate (``bench/study_score_tail.py --crossings 2800 --pools 4
+--baselines 4 --seed 1``). This is the estimated-parameter
 problem of control charts, and the remedy here is Gandy and Kvaloy's (2013, Scand. J. Stat. 40,
 647-668): bootstrap the Phase I data and raise the threshold until the conditional false-alarm
 rate is at most the stated one with a chosen confidence. Each of `GUARD_DRAWS` draws resamples
@@ -76,11 +77,13 @@ rate is at most the stated one with a chosen confidence. Each of `GUARD_DRAWS` d
 windows' ``E[Q]`` to its pseudo-windows' (`_baseline_error_ratios`, ``Q`` scaling with it), and
 (b) the pseudo-windows, giving the cumulants' error; the factor the draw's threshold needs is
 ``ratio * q_stated / q_drawn`` at the stated per-window probability, and the guard is its
-`GUARD_CONFIDENCE` (90 %) quantile, at least 1. A window's ``Q`` is divided by the guard before
+`GUARD_CONFIDENCE` (95 %) quantile, at least 1. A window's ``Q`` is divided by the guard before
 its tail is read, so the threshold stays ``norm.isf(alpha)`` and the score stays comparable across
 bridges; a healthy window's score sits a little below N(0, 1) (docs/detection.md gives its
-mean). Measured: 1 of 8 baselines over the stated rate, 0.59 false alarms a year
-over 80,000 windows, against 1.20 unguarded. With ``per_cell_sd`` the guard covers (b) only:
+mean). Measured with the same command: 1 of 16 baselines over the stated rate, 0.57 false
+alarms a year over 160,000 windows, against 1.12 unguarded (at 90 %: 2 of 16 and 0.64; at 99 %:
+0 of 16 and 0.47). 95 %, the customary one-sided confidence, was chosen on those baselines, not
+on the study's. With ``per_cell_sd`` the guard covers (b) only:
 the cells' own sd error is what the t-to-z mapping weighs, and (a)'s model would count it twice.
 
 The noise floor. With the same model, a healthy cell's ``|m_w - m_b|`` has the expectation
@@ -626,7 +629,7 @@ def _passage_cell_matrix(
 #: Entries per batch of pseudo-windows (bounds the calibration's memory to tens of MB).
 _CALIBRATION_BATCH_ENTRIES = 2_000_000
 #: Chance that a baseline's guarded false-alarm rate is at most the stated one (module docstring).
-GUARD_CONFIDENCE = 0.9
+GUARD_CONFIDENCE = 0.95
 #: Bootstrap draws behind a guard.
 GUARD_DRAWS = 200
 

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from app.analysis.damage_score import (
-    GUARD_CONFIDENCE,
     _baseline_cells,
     _baseline_error_ratios,
     calibrate_score,
@@ -52,7 +51,6 @@ def test_the_guard_is_at_least_one_and_off_without_a_confidence() -> None:
     # A higher confidence asks for more.
     stricter = calibrate_score(daf, bins, 100, n_pseudo_windows=400, seed=2, guard_confidence=0.99)
     assert stricter.tail_guard > guarded.tail_guard
-    assert GUARD_CONFIDENCE == 0.9
 
 
 def test_a_guarded_score_reads_q_divided_by_the_guard() -> None:

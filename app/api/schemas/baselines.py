@@ -62,7 +62,7 @@ class ScoreCalibrationRead(BaseModel):
     )
     tail_guard: float | None = Field(
         default=None,
-        description="Q is divided by it before its tail is read (at least 1): with 90 % confidence it "
+        description="Q is divided by it before its tail is read (at least 1): with 95 % confidence it "
         "holds this baseline's false-alarm rate to the stated one despite the baseline's own sampling "
         "error (null: calibrated before the guard existed, read as 1).",
     )
