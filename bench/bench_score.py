@@ -77,7 +77,9 @@ def main() -> None:
             bridge = session.get(Bridge, bridge_id)
             assert bridge is not None
             layout = damage_index.SensorLayout.of(bridge)
-            rules = damage_index.DiRules(bridge.min_passages_per_bin, bridge.min_dynamic_increment)
+            rules = damage_index.DiRules(
+                bridge.min_passages_per_bin, bridge.min_dynamic_increment, bridge.window_s
+            )
             bins = baseline_bin_arrays(session, bridge.active_baseline_id or 0)
             assert bins is not None
             starts = window_starts_of(session, bridge_id)[5:6]

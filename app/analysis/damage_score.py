@@ -736,10 +736,11 @@ def _baseline_error_ratios(
             pseudo = d_var * (1.0 / window_count + 1.0 / d_count) / v
         used = (d_count >= min_baseline_passages) & np.isfinite(real) & np.isfinite(pseudo) & (sd_var > 0)
         weight = np.where(used, in_window, 0.0)
-        ratios.append(
-            (weight * np.where(used, real, 0.0)).sum(axis=(1, 2))
-            / (weight * np.where(used, pseudo, 0.0)).sum(axis=(1, 2))
-        )
+        with np.errstate(invalid="ignore", divide="ignore"):  # a draw with no used cell: NaN, dropped
+            ratios.append(
+                (weight * np.where(used, real, 0.0)).sum(axis=(1, 2))
+                / (weight * np.where(used, pseudo, 0.0)).sum(axis=(1, 2))
+            )
     return np.concatenate(ratios)
 
 

@@ -98,6 +98,11 @@ class Bridge(Base):
         nullable=True,
         doc="Set when the cut-off changed while passages existed: DAFs mix cut-offs until a reprocess.",
     )
+    temperature_bin_width_c: Mapped[float | None] = mapped_column(
+        Float,
+        nullable=True,
+        doc="Width of the damage score's temperature bins, degC; NULL: velocity cells only.",
+    )
 
     sensors: Mapped[list[Sensor]] = relationship(
         back_populates="bridge", order_by="Sensor.position", lazy="selectin"
@@ -108,6 +113,10 @@ class Bridge(Base):
         CheckConstraint("window_s > 0 AND velocity_bin_m_s > 0", name="positive_binning"),
         CheckConstraint(
             "prefilter_cutoff_hz IS NULL OR prefilter_cutoff_hz > 0", name="positive_prefilter_cutoff"
+        ),
+        CheckConstraint(
+            "temperature_bin_width_c IS NULL OR temperature_bin_width_c > 0",
+            name="positive_temperature_bin_width",
         ),
         # An f1 and its date exactly when one is in use (IS NULL spelt out: NULL passes a CHECK).
         CheckConstraint(F1_SOURCE_CHECK, name="f1_source_consistent"),
@@ -320,6 +329,9 @@ class Baseline(Base):
     score_third_cumulant: Mapped[float | None] = mapped_column(Float, nullable=True)
     # Q is divided by it before its tail is read; null on baselines calibrated before (1).
     score_tail_guard: Mapped[float | None] = mapped_column(Float, nullable=True)
+    # The temperature bin width the calibration's cells were split by (each cell's own sd);
+    # null: velocity cells and the sensors' pooled sd.
+    score_temperature_bin_width_c: Mapped[float | None] = mapped_column(Float, nullable=True)
     false_alarms_per_year: Mapped[float] = mapped_column(Float, default=1.0, server_default="1.0")
 
     bins: Mapped[list[BaselineBin]] = relationship(

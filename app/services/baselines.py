@@ -11,6 +11,7 @@ from sqlalchemy.orm import Session
 from app.alerts.indicators import false_alarm_probability_of
 from app.analysis.damage_index import mean_and_std_from_sums
 from app.analysis.damage_score import calibrate_score
+from app.analysis.temperature_bins import cell_keys, temperature_bins
 from app.db.models import Baseline, BaselineBin, Bridge
 from app.db.repositories.baselines import (
     ScoreCalibrationRow,
@@ -80,16 +81,26 @@ def calibrate(session: Session, bridge: Bridge, baseline: Baseline) -> None:
     members, the rest standing as their baseline (`calibrate_score`); the seed is fixed, so a
     rebuild from the same DAF rows stores the same calibration. One query and the pseudo-windows
     in numpy batches (``bench/bench_score.py`` times it; the module docstring of
-    `app.analysis.damage_score` says why 2000).
+    `app.analysis.damage_score` says why 2000). A bridge with ``temperature_bin_width_c`` is
+    calibrated on (velocity x temperature) cells, each by its own sd, from its single-truck
+    members with a temperature (`app.analysis.temperature_bins`): the cells its windows'
+    scores compare (`app.services.damage_index.load_bins`).
     """
-    daf, velocity_bin = member_daf_matrix(session, baseline.id, [s.id for s in bridge.sensors])
+    members = member_daf_matrix(session, baseline.id, [s.id for s in bridge.sensors])
+    daf, cells = members.daf, members.velocity_bin
+    width = bridge.temperature_bin_width_c
+    if width is not None:
+        keep = np.isfinite(members.temperature_c) & ~members.multiple_presence
+        daf = daf[keep]
+        cells = cell_keys(cells[keep], temperature_bins(members.temperature_c[keep], width))
     m = passages_per_window(len(daf), bridge.window_s, baseline.period_start, baseline.period_end)
     result = calibrate_score(
         daf,
-        velocity_bin,
+        cells,
         m,
         n_pseudo_windows=SCORE_PSEUDO_WINDOWS,
         seed=SCORE_CALIBRATION_SEED,
+        per_cell_sd=width is not None,
         false_alarm_probability_per_window=false_alarm_probability_of(baseline, bridge.window_s),
     )
     store_calibration(
@@ -102,6 +113,7 @@ def calibrate(session: Session, bridge: Bridge, baseline: Baseline) -> None:
             m,
             result.third_cumulant,
             result.tail_guard,
+            width,
         ),
     )
 
@@ -243,7 +255,7 @@ def activate_baseline(session: Session, bridge: Bridge, baseline: Baseline, now:
         session,
         bridge.id,
         SensorLayout.of(bridge),
-        DiRules(bridge.min_passages_per_bin, bridge.min_dynamic_increment),
+        DiRules(bridge.min_passages_per_bin, bridge.min_dynamic_increment, bridge.window_s),
         baseline.id,
         window_starts,
         now,

@@ -97,6 +97,8 @@ class BridgeRegistration(Protocol):
     @property
     def prefilter_cutoff_hz(self) -> float | None: ...
     @property
+    def temperature_bin_width_c(self) -> float | None: ...
+    @property
     def sensors(self) -> Sequence[SensorPlacement]: ...
 
 
@@ -163,6 +165,7 @@ def is_same_registration(existing: Bridge, body: BridgeRegistration, settings: S
         "min_passages_per_bin",
         "min_dynamic_increment",
         "prefilter_cutoff_hz",
+        "temperature_bin_width_c",
     )
     sensors = [(s.code, s.x_m, s.y_m, s.group) for s in body.sensors]
     return (
@@ -237,6 +240,7 @@ def _new_bridge(body: BridgeRegistration, settings: Settings) -> Bridge:
             else settings.default_min_dynamic_increment
         ),
         prefilter_cutoff_hz=body.prefilter_cutoff_hz,
+        temperature_bin_width_c=body.temperature_bin_width_c,
         created_at=now,
     )
 

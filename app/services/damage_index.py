@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from datetime import UTC, datetime, timedelta
 from itertools import chain
 
@@ -29,8 +29,15 @@ from app.analysis.damage_score import (
     di_noise_floor_percents,
     pooled_residual_sd,
 )
+from app.analysis.temperature_bins import cell_keys, cell_statistics, temperature_bins
 from app.db.models import Bridge
-from app.db.repositories.baselines import BinArrays, active_baseline_id, baseline_bin_arrays
+from app.db.repositories.baselines import (
+    BinArrays,
+    active_baseline_id,
+    baseline_bin_arrays,
+    member_daf_matrix,
+)
+from app.db.repositories.dafs import window_daf_rows
 from app.db.repositories.windows import (
     AccumulatorArrays,
     BridgeState,
@@ -99,6 +106,7 @@ class DiRules:
 
     min_passages_per_bin: int
     min_dynamic_increment: float
+    window_s: int  # bounds the passages a temperature-binned score reads
 
 
 @dataclass
@@ -115,19 +123,40 @@ class BinsCache:
     misses: int = 0
 
     def get(
-        self, session: Session, bridge_id: int, baseline_id: int, version: int | None
+        self, session: Session, bridge_id: int, baseline_id: int, version: int | None, layout: SensorLayout
     ) -> BinArrays | None:
         if version is None:
-            return baseline_bin_arrays(session, baseline_id)
+            return load_bins(session, baseline_id, layout)
         key = (baseline_id, version)
         cached = self.entries.get(bridge_id)
         if cached is not None and cached[0] == key:
             self.hits += 1
             return cached[1]
         self.misses += 1
-        bins = baseline_bin_arrays(session, baseline_id)
+        bins = load_bins(session, baseline_id, layout)
         self.entries[bridge_id] = (key, bins)
         return bins
+
+
+def temperature_bin_width_of(bins: BinArrays) -> float | None:
+    """The temperature bin width the baseline's score calibration was made with (None: none)."""
+    return None if bins.calibration is None else bins.calibration.temperature_bin_width_c
+
+
+def load_bins(session: Session, baseline_id: int, layout: SensorLayout) -> BinArrays | None:
+    """The baseline's bins and calibration and, for a temperature-binned calibration, its
+    (sensor, velocity x temperature) cells from the members' DAF rows (one more query)."""
+    bins = baseline_bin_arrays(session, baseline_id)
+    width = None if bins is None else temperature_bin_width_of(bins)
+    if bins is None or width is None:
+        return bins
+    members = member_daf_matrix(session, baseline_id, layout.sensor_ids)
+    keep = np.isfinite(members.temperature_c) & ~members.multiple_presence
+    keys = cell_keys(members.velocity_bin[keep], temperature_bins(members.temperature_c[keep], width))
+    column, key, count, mean, std = cell_statistics(members.daf[keep], keys)
+    sensor_ids = np.asarray(layout.sensor_ids, dtype=np.int64)[column]
+    cells = BinArrays(bins.vehicle_class, sensor_ids, key, count, mean, std, bins.calibration)
+    return replace(bins, score_cells=cells)
 
 
 def _finite_or_none(value: float) -> float | None:
@@ -174,6 +203,32 @@ def window_cells(
         acc.count[keep],
         acc.sum_daf[keep],
     )
+
+
+def temperature_window_cells(
+    session: Session,
+    bridge_id: int,
+    layout: SensorLayout,
+    rules: DiRules,
+    bins: BinArrays,
+    window_starts: Sequence[datetime],
+) -> WindowCells:
+    """The windows' (sensor, velocity x temperature) cells, summed from their passages' DAF rows
+    (single-truck passages with a temperature, of the baseline's class): what a
+    temperature-binned score compares with the baseline's `load_bins` cells."""
+    width = temperature_bin_width_of(bins)
+    if width is None:
+        raise ValueError("the baseline's calibration is not temperature-binned")
+    rows = window_daf_rows(session, bridge_id, bins.vehicle_class, window_starts, rules.window_s)
+    keys = cell_keys(rows.velocity_bin, temperature_bins(rows.temperature_c, width))
+    cells, cell = np.unique(
+        np.stack([rows.window_start_us, rows.sensor_id, keys], axis=1), axis=0, return_inverse=True
+    )
+    cell = cell.reshape(-1)
+    count = np.bincount(cell, minlength=len(cells))
+    total = np.bincount(cell, weights=rows.daf, minlength=len(cells))
+    sums = AccumulatorArrays(cells[:, 0], cells[:, 1], cells[:, 2], count, total)
+    return window_cells(layout, window_starts, sums)
 
 
 def compute_windows(
@@ -226,22 +281,24 @@ def calibration_of(bins: BinArrays) -> ScoreCalibration:
         c.n_pseudo_windows,
         c.passages_per_window,
         c.third_cumulant,
+        per_cell_sd=c.temperature_bin_width_c is not None,
         tail_guard=c.tail_guard if c.tail_guard is not None else 1.0,
     )
 
 
-def compute_scores(layout: SensorLayout, rules: DiRules, bins: BinArrays, cells: WindowCells) -> WindowScores:
-    """Damage score (overall, per group) and DI noise floor of the windows of ``cells``.
+@dataclass(frozen=True)
+class _CellMatrices:
+    """Windows' and baseline's cells as (window, sensor row, bin column) arrays."""
 
-    From the same cells as `compute_windows`: the window's count and mean DAF per (sensor,
-    bin) from its accumulators, the baseline's count, mean and std per bin, each sensor's
-    residual sd pooled over the baseline's bins, and the baseline's stored calibration.
-    The noise floor averages over the cells equation (10) uses (the bridge's DI rules).
-    """
-    n_windows = cells.n_windows
-    n_sensors = len(layout.sensor_ids)
-    if n_windows == 0 or n_sensors == 0:
-        return WindowScores.empty(n_windows)
+    w_count: np.ndarray
+    w_mean: np.ndarray
+    b_count: np.ndarray
+    b_mean: np.ndarray
+    b_std: np.ndarray
+
+
+def _cell_matrices(layout: SensorLayout, bins: BinArrays, cells: WindowCells) -> _CellMatrices:
+    n_windows, n_sensors = cells.n_windows, len(layout.sensor_ids)
     b_rows = layout.rows(bins.sensor_id)
     known = b_rows >= 0
     w_index, w_rows, w_bin = cells.window_index, cells.sensor_row, cells.velocity_bin
@@ -261,19 +318,60 @@ def compute_scores(layout: SensorLayout, rules: DiRules, bins: BinArrays, cells:
     b_std[b_rows, b_column] = bins.std_daf[known]
     with np.errstate(invalid="ignore", divide="ignore"):
         w_mean = np.where(w_count > 0, w_sum / w_count, np.nan)
-        increment = np.abs(b_mean - 1.0)
-    residual_sd = pooled_residual_sd(b_count, b_std)
+    return _CellMatrices(w_count, w_mean, b_count, b_mean, b_std)
+
+
+def compute_scores(
+    layout: SensorLayout,
+    rules: DiRules,
+    bins: BinArrays,
+    cells: WindowCells,
+    score_cells: WindowCells | None = None,
+) -> WindowScores:
+    """Damage score (overall, per group) and DI noise floor of the windows of ``cells``.
+
+    From the same cells as `compute_windows`: the window's count and mean DAF per (sensor,
+    bin) from its accumulators, the baseline's count, mean and std per bin, each sensor's
+    residual sd pooled over the baseline's bins, and the baseline's stored calibration.
+    The noise floor averages over the cells equation (10) uses (the bridge's DI rules).
+    With a temperature-binned calibration the score compares ``score_cells``
+    (`temperature_window_cells`) with the baseline's (`load_bins`) instead, each cell by its
+    own baseline sd; the noise floor stays the DI's.
+    """
+    n_windows = cells.n_windows
+    if n_windows == 0 or not layout.sensor_ids:
+        return WindowScores.empty(n_windows)
+    di = _cell_matrices(layout, bins, cells)
+    with np.errstate(invalid="ignore"):
+        increment = np.abs(di.b_mean - 1.0)
+    residual_sd = pooled_residual_sd(di.b_count, di.b_std)
     calibration = calibration_of(bins)
     # Equation (10)'s cells (app.analysis.damage_index: every exclusion rule false).
     baseline_ok = (
-        (b_count >= max(rules.min_passages_per_bin, 1))
-        & np.isfinite(b_mean)
+        (di.b_count >= max(rules.min_passages_per_bin, 1))
+        & np.isfinite(di.b_mean)
         & (increment >= rules.min_dynamic_increment)
         & (increment > 0)
     )
-    di_used = baseline_ok & (w_count >= max(rules.min_passages_per_bin, 1)) & np.isfinite(w_mean)
-    scores = damage_scores(w_count, w_mean, b_count, b_mean, residual_sd, layout.groups, calibration)
-    floors = di_noise_floor_percents(w_count, b_count, b_mean, residual_sd, di_used)
+    di_used = baseline_ok & (di.w_count >= max(rules.min_passages_per_bin, 1)) & np.isfinite(di.w_mean)
+    floors = di_noise_floor_percents(di.w_count, di.b_count, di.b_mean, residual_sd, di_used)
+    if calibration.per_cell_sd:
+        if bins.score_cells is None or score_cells is None:
+            raise ValueError("a temperature-binned calibration needs the binned cells (load_bins)")
+        binned = _cell_matrices(layout, bins.score_cells, score_cells)
+        scores = damage_scores(
+            binned.w_count,
+            binned.w_mean,
+            binned.b_count,
+            binned.b_mean,
+            binned.b_std,
+            layout.groups,
+            calibration,
+        )
+    else:
+        scores = damage_scores(
+            di.w_count, di.w_mean, di.b_count, di.b_mean, residual_sd, layout.groups, calibration
+        )
     has_cells = (scores.n_cells > 0).tolist()
     by_group = [
         {g: _finite_or_none(v) for g, v in zip(scores.groups, row, strict=True)} if used else None
@@ -336,10 +434,11 @@ def _computed(
     bins: BinArrays,
     starts: Sequence[datetime],
     accumulators: AccumulatorArrays,
+    score_cells: WindowCells | None = None,
 ) -> WindowDi:
     cells = window_cells(layout, starts, accumulators)
     result = compute_windows(layout, rules, bins, cells)
-    scores = compute_scores(layout, rules, bins, cells) if SCORE_ENABLED else None
+    scores = compute_scores(layout, rules, bins, cells, score_cells) if SCORE_ENABLED else None
     return _as_stored(starts, result, scores)
 
 
@@ -391,16 +490,20 @@ def recompute_windows(
     if not starts:
         return {}
     if baseline_id is not None and bins is None:
-        bins = baseline_bin_arrays(session, baseline_id)
+        bins = load_bins(session, baseline_id, layout)
     if baseline_id is None or bins is None:
         store_window_di(session, bridge_id, None, _as_stored(starts, None, None), now)
         on_windows_changed(session, bridge_id, starts, now)
         return dict.fromkeys(starts)
-    if len(starts) >= 2 * CHUNK_WINDOWS:
+    binned = temperature_bin_width_of(bins) is not None and SCORE_ENABLED
+    if len(starts) >= 2 * CHUNK_WINDOWS and not binned:
         stored = _computed_in_chunks(session, bridge_id, layout, rules, bins, starts)
     else:
         accumulators = accumulator_arrays(session, bridge_id, bins.vehicle_class, starts)
-        stored = _computed(layout, rules, bins, starts, accumulators)
+        score_cells = (
+            temperature_window_cells(session, bridge_id, layout, rules, bins, starts) if binned else None
+        )
+        stored = _computed(layout, rules, bins, starts, accumulators, score_cells)
     store_window_di(session, bridge_id, baseline_id, stored, now)
     # In the same transaction as the windows: a crash cannot lose a state change.
     on_windows_changed(session, bridge_id, starts, now)
@@ -423,7 +526,7 @@ def refresh_windows(
         session,
         bridge.id,
         SensorLayout.of(bridge),
-        DiRules(bridge.min_passages_per_bin, bridge.min_dynamic_increment),
+        DiRules(bridge.min_passages_per_bin, bridge.min_dynamic_increment, bridge.window_s),
         active_baseline_id(session, bridge.id),
         starts,
         now,
@@ -440,7 +543,7 @@ def refresh_for_state(
 ) -> dict[datetime, float | None]:
     """`recompute_windows` for a worker: the bridge state comes from its share lock."""
     bins = (
-        cache.get(session, state.bridge_id, state.active_baseline_id, state.version)
+        cache.get(session, state.bridge_id, state.active_baseline_id, state.version, layout)
         if state.active_baseline_id is not None
         else None
     )
@@ -448,7 +551,7 @@ def refresh_for_state(
         session,
         state.bridge_id,
         layout,
-        DiRules(state.min_passages_per_bin, state.min_dynamic_increment),
+        DiRules(state.min_passages_per_bin, state.min_dynamic_increment, state.window_s),
         state.active_baseline_id,
         window_starts,
         now,

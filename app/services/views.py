@@ -35,6 +35,7 @@ class CalibrationView:
     dispersion: float | None
     third_cumulant: float | None
     tail_guard: float | None
+    temperature_bin_width_c: float | None
     n_pseudo_windows: int
     passages_per_window: int
     false_alarms_per_year: float
@@ -50,6 +51,7 @@ def calibration_view(bridge: Bridge, baseline: Baseline) -> CalibrationView:
         dispersion=baseline.score_dispersion,
         third_cumulant=baseline.score_third_cumulant,
         tail_guard=baseline.score_tail_guard,
+        temperature_bin_width_c=baseline.score_temperature_bin_width_c,
         n_pseudo_windows=n_pseudo,
         passages_per_window=baseline.score_passages_per_window or 0,
         false_alarms_per_year=baseline.false_alarms_per_year if baseline.false_alarms_per_year else 1.0,

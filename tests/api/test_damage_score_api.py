@@ -40,6 +40,8 @@ def test_baseline_shows_its_calibration_and_windows_their_score(client: TestClie
     )
     assert 0.5 < calibration["mean_z2"] < 2 and calibration["dispersion"] > 0
     assert calibration["third_cumulant"] is not None
+    assert calibration["tail_guard"] >= 1.0
+    assert calibration["temperature_bin_width_c"] is None  # velocity cells, pooled sd
     assert created.json()["calibration"] == calibration
 
     page = client.get(f"/v1/bridges/{bridge_id}/damage-index").json()

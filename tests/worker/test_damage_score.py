@@ -85,7 +85,7 @@ def test_stored_score_equals_scratch_and_separates_damage(factory, database_url:
         layout = SensorLayout.of(bridge)
         scores = compute_scores(
             layout,
-            DiRules(bridge.min_passages_per_bin, bridge.min_dynamic_increment),
+            DiRules(bridge.min_passages_per_bin, bridge.min_dynamic_increment, bridge.window_s),
             bins,
             window_cells(layout, starts, accumulator_arrays(session, bridge_id, bins.vehicle_class, starts)),
         )

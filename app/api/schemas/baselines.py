@@ -66,6 +66,12 @@ class ScoreCalibrationRead(BaseModel):
         "holds this baseline's false-alarm rate to the stated one despite the baseline's own sampling "
         "error (null: calibrated before the guard existed, read as 1).",
     )
+    temperature_bin_width_c: float | None = Field(
+        default=None,
+        description="The cells were split into temperature bins of this width (degC), each standardised "
+        "by its own baseline sd (the bridge's setting when calibrated); null: velocity cells, each "
+        "sensor's pooled sd.",
+    )
     n_pseudo_windows: int = Field(description="Healthy pseudo-windows drawn from the baseline's passages.")
     passages_per_window: int = Field(description="Passages per pseudo-window: the bridge's usual window.")
     false_alarms_per_year: float = Field(description="Stated false-alarm rate per bridge-year.")

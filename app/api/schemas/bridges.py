@@ -30,6 +30,10 @@ MIN_WINDOW_S = 60
 MAX_WINDOW_S = 366 * 86_400
 MAX_VELOCITY_BIN_M_S = 10.0
 MAX_SENSORS = 256
+#: A bin narrower than half a degree holds too few passages for a cell's own sd; one wider than
+#: 20 degC mixes the stiffness of different seasons (docs/detection.md).
+MIN_TEMPERATURE_BIN_WIDTH_C = 0.5
+MAX_TEMPERATURE_BIN_WIDTH_C = 20.0
 
 BridgeName = Annotated[
     str, StringConstraints(strip_whitespace=True, min_length=1, max_length=200, pattern=NAME_PATTERN)
@@ -81,6 +85,15 @@ class BridgeCreate(RequestModel):
         default=None, description="Default: SHM_DEFAULT_MIN_DYNAMIC_INCREMENT."
     )
     prefilter_cutoff_hz: PrefilterCutoff | None = None
+    temperature_bin_width_c: (
+        Annotated[float, Field(ge=MIN_TEMPERATURE_BIN_WIDTH_C, le=MAX_TEMPERATURE_BIN_WIDTH_C)] | None
+    ) = Field(
+        default=None,
+        description="Split the damage score's cells into bins of the passages' temperature_c of this "
+        "width (degC), each cell standardised by its own baseline sd, so a baseline from one season "
+        "assesses windows of another only at the temperatures it saw (README, 'Temperature'). Null "
+        "(default): velocity cells only. Set at registration; the DI is unaffected.",
+    )
     sensors: Annotated[list[SensorIn], Field(min_length=1, max_length=MAX_SENSORS)]
 
 
@@ -149,6 +162,9 @@ class BridgeRead(BaseModel):
     prefilter_cutoff_hz: float | None = Field(
         description="Zero-phase low-pass cut-off applied before the peak, Hz; null: none."
     )
+    temperature_bin_width_c: float | None = Field(
+        default=None, description="Width of the damage score's temperature bins, degC; null: none."
+    )
     reprocess_required: bool = Field(
         description="True when the pre-filter changed while the bridge had passages: the stored "
         "DAFs, baselines and DI mix cut-offs until `shm reprocess --bridge <id>` rebuilds them "
@@ -201,6 +217,7 @@ def bridge_read(
         active_baseline_id=bridge.active_baseline_id,
         created_at=bridge.created_at,
         prefilter_cutoff_hz=bridge.prefilter_cutoff_hz,
+        temperature_bin_width_c=bridge.temperature_bin_width_c,
         reprocess_required=bridge.prefilter_changed_at is not None,
         prefilter_changed_at=bridge.prefilter_changed_at,
         sensors=[SensorRead(code=s.code, x_m=s.x_m, y_m=s.y_m, group=s.sensor_group) for s in bridge.sensors],

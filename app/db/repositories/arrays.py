@@ -19,9 +19,10 @@ import numpy as np
 import psycopg
 from psycopg.adapt import Dumper
 from psycopg.pq import Format
-from sqlalchemy import Executable, Select
+from sqlalchemy import ColumnElement, Executable, Integer, Select, func
+from sqlalchemy import cast as sql_cast
 from sqlalchemy.engine import Dialect
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import InstrumentedAttribute, Session
 from sqlalchemy.sql import ClauseElement
 
 # Column kinds: PostgreSQL type, its binary send function, big-endian wire dtype,
@@ -35,6 +36,13 @@ _KINDS = {
     "timestamp_us": ("timestamptz", "timestamptz_send", ">i8", np.int64),
 }
 _PG_EPOCH_OFFSET_US = 946_684_800 * 1_000_000
+
+
+def sqlite_epoch_us(column: ColumnElement[Any] | InstrumentedAttribute[Any]) -> ColumnElement[int]:
+    """A UTC datetime column as integer microseconds since the Unix epoch, in SQLite (which stores
+    it as 'YYYY-MM-DD HH:MM:SS.ffffff'): a portable query's ``timestamp_us`` column."""
+    whole_s = func.strftime("%s", column) * 1_000_000
+    return whole_s + func.coalesce(sql_cast(func.substr(column, 21, 6), Integer), 0)
 
 
 def is_postgresql(session: Session) -> bool:

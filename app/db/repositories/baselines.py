@@ -74,6 +74,9 @@ class ScoreCalibrationRow:
     passages_per_window: int
     third_cumulant: float | None = None  # None: calibrated before it was measured
     tail_guard: float | None = None  # None: calibrated before the guard existed (1)
+    # The temperature bin width its cells were split by, each with its own sd; None: velocity
+    # cells and the sensors' pooled sd.
+    temperature_bin_width_c: float | None = None
 
 
 @dataclass(frozen=True)
@@ -87,6 +90,10 @@ class BinArrays:
     mean_daf: np.ndarray  # float64
     std_daf: np.ndarray  # float64, sample std (ddof=1); 0 where count < 2
     calibration: ScoreCalibrationRow | None = None  # None: never calibrated
+    # A temperature-binned calibration's (sensor, velocity x temperature) cells, with the cell key
+    # (`app.analysis.temperature_bins.cell_keys`) in ``velocity_bin``: filled by the service
+    # from the members' DAF rows (`app.services.damage_index.load_bins`).
+    score_cells: BinArrays | None = None
 
 
 _BINS_PG = (
@@ -107,11 +114,12 @@ def baseline_bin_arrays(session: Session, baseline_id: int) -> BinArrays | None:
             Baseline.score_passages_per_window,
             Baseline.score_third_cumulant,
             Baseline.score_tail_guard,
+            Baseline.score_temperature_bin_width_c,
         ).where(Baseline.id == baseline_id)
     ).first()
     if head is None:
         return None
-    vehicle_class, mean_z2, dispersion, n_pseudo, per_window, third, guard = head
+    vehicle_class, mean_z2, dispersion, n_pseudo, per_window, third, guard, width = head
     b = BaselineBin
     portable = select(b.sensor_id, b.velocity_bin, b.count, b.mean_daf, b.std_daf).where(
         b.baseline_id == baseline_id
@@ -131,6 +139,7 @@ def baseline_bin_arrays(session: Session, baseline_id: int) -> BinArrays | None:
             int(per_window or 0),
             None if third is None else float(third),
             None if guard is None else float(guard),
+            None if width is None else float(width),
         )
         if mean_z2 is not None and dispersion is not None
         else None
@@ -234,18 +243,32 @@ def member_daf_sums(session: Session, baseline_id: int) -> list[tuple[int, int, 
     return [(int(r[0]), int(r[1]), int(r[2]), float(r[3]), float(r[4])) for r in rows]
 
 
-def member_daf_matrix(
-    session: Session, baseline_id: int, sensor_ids: Sequence[int]
-) -> tuple[np.ndarray, np.ndarray]:
-    """Each member passage's DAF per sensor, and its velocity bin, in one query.
+@dataclass(frozen=True)
+class MemberDafs:
+    """A baseline's member passages, one row each (`member_daf_matrix`)."""
 
-    Returns ``(daf, velocity_bin)``: ``daf`` of shape (n_passages, len(sensor_ids)), columns
-    in ``sensor_ids`` order, NaN where a passage has no DAF for a sensor; ``velocity_bin`` of
-    shape (n_passages,). The same rows as `member_daf_sums` sums (processed members, non-null
-    DAF), so a calibration sees exactly the passages the bins were built from.
+    daf: np.ndarray  # (n_passages, n_sensors), NaN where a passage has no DAF for a sensor
+    velocity_bin: np.ndarray  # int64, (n_passages,)
+    temperature_c: np.ndarray  # float64, NaN where the passage has none
+    multiple_presence: np.ndarray  # bool
+
+
+def member_daf_matrix(session: Session, baseline_id: int, sensor_ids: Sequence[int]) -> MemberDafs:
+    """Each member passage's DAF per sensor, velocity bin, temperature and flag, in one query.
+
+    ``daf`` columns are in ``sensor_ids`` order. The same rows as `member_daf_sums` sums
+    (processed members, non-null DAF), so a calibration sees exactly the passages the bins were
+    built from.
     """
     stmt = (
-        select(PassageDaf.passage_id, Passage.velocity_bin, PassageDaf.sensor_id, PassageDaf.daf)
+        select(
+            PassageDaf.passage_id,
+            Passage.velocity_bin,
+            PassageDaf.sensor_id,
+            PassageDaf.daf,
+            Passage.temperature_c,  # NULL reads as NaN in a float array
+            Passage.multiple_presence,
+        )
         .join(BaselineMember, BaselineMember.passage_id == PassageDaf.passage_id)
         .join(Passage, Passage.id == PassageDaf.passage_id)
         .where(
@@ -256,7 +279,8 @@ def member_daf_matrix(
     )
     rows = session.execute(stmt).all()
     if not rows:
-        return np.empty((0, len(sensor_ids))), np.empty(0, dtype=np.int64)
+        empty = np.empty(0)
+        return MemberDafs(np.empty((0, len(sensor_ids))), empty.astype(np.int64), empty, empty.astype(bool))
     table = np.array(rows, dtype=np.float64)
     passage_ids, passage_row = np.unique(table[:, 0].astype(np.int64), return_inverse=True)
     order = np.argsort(np.asarray(sensor_ids, dtype=np.int64))
@@ -268,7 +292,11 @@ def member_daf_matrix(
     daf[passage_row[known], order[pos[known]]] = table[known, 3]
     velocity_bin = np.zeros(len(passage_ids), dtype=np.int64)
     velocity_bin[passage_row] = table[:, 1].astype(np.int64)
-    return daf, velocity_bin
+    temperature_c = np.full(len(passage_ids), np.nan)
+    temperature_c[passage_row] = table[:, 4]
+    multiple_presence = np.zeros(len(passage_ids), dtype=bool)
+    multiple_presence[passage_row] = table[:, 5] > 0
+    return MemberDafs(daf, velocity_bin, temperature_c, multiple_presence)
 
 
 def store_calibration(session: Session, baseline: Baseline, calibration: ScoreCalibrationRow) -> None:
@@ -278,6 +306,7 @@ def store_calibration(session: Session, baseline: Baseline, calibration: ScoreCa
     baseline.score_passages_per_window = calibration.passages_per_window
     baseline.score_third_cumulant = calibration.third_cumulant
     baseline.score_tail_guard = calibration.tail_guard
+    baseline.score_temperature_bin_width_c = calibration.temperature_bin_width_c
 
 
 def replace_bins(session: Session, baseline_id: int, bins: Sequence[BaselineBin]) -> None:

@@ -46,6 +46,7 @@ from app.db.repositories.arrays import (
     fetch_columns,
     fetch_tuples_binary,
     is_postgresql,
+    sqlite_epoch_us,
 )
 
 
@@ -63,6 +64,7 @@ class BridgeState:
     active_baseline_id: int | None
     min_passages_per_bin: int
     min_dynamic_increment: float
+    window_s: int
     version: int | None
     f1_hz: float | None = None  # None while the bridge estimates its f1 (f1_source 'estimating')
 
@@ -129,7 +131,7 @@ def share_bridges(
     rows = session.execute(
         _share_bridges_statement(is_postgresql(session), exclusive), {"bridge_ids": sorted(set(bridge_ids))}
     ).all()
-    return {row[0]: BridgeState(row[0], row[1], row[2], row[3], row[4], row[5]) for row in rows}
+    return {row[0]: BridgeState(*row[:7]) for row in rows}
 
 
 @functools.cache
@@ -143,6 +145,7 @@ def _share_bridges_statement(postgres: bool, exclusive: bool) -> Select[*tuple[A
             b.active_baseline_id,
             b.min_passages_per_bin,
             b.min_dynamic_increment,
+            b.window_s,
             version,
             b.f1_hz,
             *([ASYNC_COMMIT] if postgres else []),
@@ -401,10 +404,7 @@ def accumulator_array_chunks(
 
 def _portable_accumulators(bridge_id: int, vehicle_class: str) -> Select[Any, int, int, float]:
     a = WindowAccumulator
-    # SQLite stores UTC as 'YYYY-MM-DD HH:MM:SS.ffffff'.
-    start_us = func.strftime("%s", a.window_start) * 1_000_000 + func.coalesce(
-        sql_cast(func.substr(a.window_start, 21, 6), Integer), 0
-    )
+    start_us = sqlite_epoch_us(a.window_start)
     return select(start_us, a.sensor_id * _CELL_KEY_SHIFT + a.velocity_bin, a.count, a.sum_daf).where(
         a.bridge_id == bridge_id, a.vehicle_class == vehicle_class
     )
