@@ -280,7 +280,8 @@ def discussion(result: StudyResult) -> str:
         " (the issue's 2.96 ± 0.19 and 1.95 ± 0.14 %), so no fixed DI threshold serves every window length,"
         " and the threshold must be measured per bridge and window.",
         "",
-        "**The score.** Its healthy one-day distribution is close to N(0, 1) (tables), so its threshold"
+        "**The score.** Its healthy one-day distribution is close to N(0, 1), a little below it by design"
+        " (the guard, below; tables), so its threshold"
         " follows from the false-alarm rate alone, with no healthy history to measure it on (longer windows:"
         " see 'Long windows' below). The threshold sits in the far tail (a one-day window alarms with"
         " probability 1/365), so how the tail of Q is read matters: correlated gauges make Q a sum of"
@@ -290,7 +291,13 @@ def discussion(result: StudyResult) -> str:
         " setting (`bench/study_score_tail.py`: reference, 10 Hz, 10,000 one-day windows against each of"
         " 16 baselines from four pools of 700 crossings, seed 1) the three-cumulant reading gave 1.12"
         " false alarms a year for the stated 1 and the two-cumulant one, from the same 2,000"
-        " pseudo-windows, 1.79. One-day detection of the"
+        " pseudo-windows, 1.79, and single baselines ranged from 0.18 to 2.26 a year, 9 of 16 over the"
+        " stated rate: one baseline's rate is not the average over baselines. Each calibration therefore"
+        " carries a guard (`tail_guard`): Q is divided by the 95 % bootstrap bound of the factor the"
+        " baseline's own sampling error and the cumulants' error can demand, so that with 95 % confidence"
+        " one baseline alarms no more often than stated (same checks, guarded: 1 of 16 over, 0.57 a year;"
+        " `app/analysis/damage_score.py`, 'The guard'). It moves the healthy one-day mean score to"
+        f" {_h(result, ref, 'score', chosen, 1).mean:.2f} (reference, {chosen}). One-day detection of the"
         " 10 % part-through crack, the hardest state, by pre-filter cut-off: "
         + ", ".join(f"{cut}: P = {p:.2f}" for cut, p in p1.items())
         + ".",
@@ -394,22 +401,21 @@ def discussion(result: StudyResult) -> str:
         "## Where it works, where it does not, what a real bridge adds",
         "",
         "- Works: one vehicle class at a constant temperature: the score's healthy distribution is N(0, 1)"
-        " to within the measurement (one-day false alarms"
+        " to within the measurement and the guard's shift (one-day false alarms"
         f" {_fa(sc)}, interval {_interval(sc)}) and it sees the 10 % part-through crack within a day with"
         " the pre-filter (tables). Days to 90 % detection of 10 % part-through, score,"
         f" {chosen}: {days_to_detection(_d(result, ref, 'score', chosen, 'part_through_1_10'))}.",
-        "- Long windows: the score's false-alarm rate grows with the window length (reference, "
+        "- Long windows (reference, "
         + ", ".join(
             f"{d} d: {_fa(_h(result, ref, 'score', chosen, d))}" for d in result.config["window_days"]
         )
-        + "). Likely cause (not verified here): every window is compared with one and the same baseline,"
-        " whose own sampling error is a fixed offset in every cell; the calibration's pseudo-windows are"
-        " drawn from that baseline and so average over baselines rather than condition on this one. The"
-        " offset's share of a cell's variance is n_w / (n_w + n_b): 3 % for a day against 30 days, 19 % for"
-        " a week. A baseline several times longer than the window, or a calibration on healthy windows held"
-        " out after the baseline, would address it. The same shared baseline makes even the one-day rate"
-        " a property of the baseline: in the separate checks above, single 30-day baselines drawn from one"
-        " traffic gave one-day rates from 0.2 to 2.3 a year (10,000 windows each), averaging 1.1.",
+        + "): every window is compared with one and the same baseline, whose own sampling error is a fixed"
+        " offset in every cell, and the calibration's pseudo-windows, drawn from that baseline, average"
+        " over baselines rather than condition on this one. The offset's share of a cell's variance is"
+        " n_w / (n_w + n_b): 3 % for a day against 30 days, 19 % for a week, so without the guard the rate"
+        " grew with the window length (docs/detection.md at commit 1a7f86f: 1.28/yr for a day, 2.09/yr for a"
+        " week). The guard's bootstrap of the baseline measures that offset for the window length it is"
+        " calibrated for; a baseline several times longer than the window shrinks it.",
         "- Does not: the plain or regression score with a baseline from another season (temperature"
         " effects larger than the crack); with temperature bins, windows at temperatures the baseline never"
         " saw, which are not assessed; unflagged side-by-side trucks; any change of the traffic mix inside a"

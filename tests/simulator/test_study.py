@@ -113,13 +113,14 @@ def test_reduced_study_runs_and_reports_every_figure(reduced):
     assert across["score"].mean > 5.0 and abs(across["score_Tb"].mean) < 2.0
     # Damage lowers f1; 30 % full-through most.
     assert reduced.f1_hz["full_through_30"] < reduced.f1_hz["full_through_10"] < reduced.f1_hz["healthy"]
-    # The score's healthy distribution is near N(0, 1) even in a tiny run; 30 % full-through is far out.
+    # The score's healthy distribution is near N(0, 1) even in a tiny run, shifted down by the guard
+    # (a 240-passage baseline's own sampling error is large); 30 % full-through is far out.
     h = [
         r
         for r in reduced.healthy
         if r.scenario == "reference" and r.statistic == "score" and r.window_days == 1
     ]
-    assert all(abs(r.mean) < 1.2 and 0.5 < r.sd < 1.6 for r in h)
+    assert all(-2.0 < r.mean < 1.2 and 0.5 < r.sd < 1.6 for r in h)
     d = [
         r
         for r in reduced.detection
