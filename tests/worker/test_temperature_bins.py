@@ -31,8 +31,8 @@ WIDTH_C = 5.0
 
 
 def _build(factory, database_url: str) -> int:
-    """Three healthy days between 0 and 20 degC (the baseline), a fourth in the same range, and a
-    fifth at 35 degC, which the baseline never saw."""
+    """Three healthy days between 0 and 20 degC (the baseline), a fourth in the same range, a
+    fifth at 35 degC, which the baseline never saw, and a sixth processed after the baseline."""
     with unit_of_work(factory) as session:
         bridge = make_bridge(session, temperature_bin_width_c=WIDTH_C)
         baseline_days = fleet(session, bridge, 150, T0, DAY * 3 / 150, prefix="healthy", seed=1)
@@ -67,6 +67,12 @@ def _build(factory, database_url: str) -> int:
             include_multiple_presence=False,
             now=utc_now(),
         )
+    # A day processed with the baseline active: the worker's own path (its cache of the bins).
+    with unit_of_work(factory) as session:
+        bridge = session.get(Bridge, bridge_id)
+        for i, p in enumerate(fleet(session, bridge, 30, T0 + 5 * DAY, DAY / 30, prefix="worker", seed=5)):
+            p.temperature_c = 4.0 + 0.4 * i
+    assert Worker(factory, settings_for(database_url)).drain() == 30
     return bridge_id
 
 
@@ -164,7 +170,9 @@ def test_stored_binned_score_equals_a_recomputation_from_daf_rows(factory, datab
                 scored += 1
             else:
                 assert window.damage_score is None
-        assert scored >= 3
+        assert scored >= 4
+        worker_day = windows[window_bounds(T0 + 5 * DAY, bridge.window_s)[0]]
+        assert worker_day.damage_score is not None and worker_day.baseline_id == baseline.id
 
         # The hot day: DI as ever, but no cell the baseline holds, so no score (not an alarm).
         hot = windows[window_bounds(T0 + 4 * DAY, bridge.window_s)[0]]
