@@ -297,7 +297,7 @@ def discussion(result: StudyResult) -> str:
         " baseline's own sampling error and the cumulants' error can demand, so that with 95 % confidence"
         " one baseline alarms no more often than stated (same checks, guarded: 1 of 16 over, 0.57 a year;"
         " `app/analysis/damage_score.py`, 'The guard'). It moves the healthy one-day mean score to"
-        f" {_h(result, ref, 'score', chosen, 1).mean:.2f} (reference, {chosen}). One-day detection of the"
+        f" {'n/a' if sc is None else f'{sc.mean:.2f}'} (reference, {chosen}). One-day detection of the"
         " 10 % part-through crack, the hardest state, by pre-filter cut-off: "
         + ", ".join(f"{cut}: P = {p:.2f}" for cut, p in p1.items())
         + ".",
