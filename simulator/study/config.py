@@ -76,6 +76,10 @@ class StudyConfig:
         Spacing of the confounded pool's simulated deck temperatures, degC.
     temperature_bin_width_c : float
         Width of the temperature bins of the temperature-binned score, degC.
+    false_alarm_windows : int
+        Healthy one-day windows scored against the same baseline, beyond ``healthy_windows``,
+        for the false-alarm targets (reference at ``cutoff_hz``, and the same-season confounded
+        setting): 2,000 windows expect 5.5 alarms at one a year, too few to tell a rate from it.
     """
 
     days_baseline: int = 30
@@ -102,6 +106,7 @@ class StudyConfig:
     confounded_two_truck_vehicles: int = 6
     temperature_grid_step_c: float = 5.0
     temperature_bin_width_c: float = 2.0
+    false_alarm_windows: int = 50_000
 
     def __post_init__(self) -> None:
         if (
@@ -131,5 +136,6 @@ class StudyConfig:
             confounded_two_truck_vehicles=2,
             temperature_grid_step_c=5.0,
             temperature_bin_width_c=4.0,
+            false_alarm_windows=500,
         )
         return replace(base, **changes)  # type: ignore[arg-type]

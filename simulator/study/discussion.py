@@ -7,7 +7,7 @@ import math
 from scipy import stats
 
 from simulator.study.formats import days_to_detection
-from simulator.study.results import DetectionRow, HealthyRow, StudyResult
+from simulator.study.results import FALSE_ALARM_CHECK, DetectionRow, HealthyRow, StudyResult
 
 __all__ = ["discussion"]
 
@@ -190,6 +190,9 @@ def discussion(result: StudyResult) -> str:
         None,
     )
     f1_day = _h(result, ref, "f1", chosen, 1)
+    check = FALSE_ALARM_CHECK
+    ref_check, ref_check_b = (_h(result, f"{ref}, {check}", x, chosen, 1) for x in ("score", "score_Tb"))
+    same_check, same_check_b = (_h(result, f"{same}, {check}", x, chosen, 1) for x in ("score", "score_Tb"))
 
     def at_most_one(h: HealthyRow | None) -> str:
         return _met(None if h is None else h.false_alarms_per_year <= 1.0)
@@ -201,11 +204,15 @@ def discussion(result: StudyResult) -> str:
         f" (per-cell sd: {_pf(p_part_b)}) | {_met(None if p_part is None else p_part >= 0.9)} |",
         f"| score detects 30 % full-through in 1 day with P >= 0.99 | P = {_pf(p_full)}"
         f" (per-cell sd: {_pf(p_full_b)}) | {_met(None if p_full is None else p_full >= 0.99)} |",
-        f"| <= 1 false alarm/yr on >= 2,000 healthy 1-day windows (reference) | {_fa(sc)}, 95 % interval"
-        f" {_interval(sc)}; per-cell sd {_fa(sc_b)}, {_interval(sc_b)} | {at_most_one(sc)} (point"
-        f" estimate); per-cell sd {at_most_one(sc_b)} |",
-        f"| same, with a +-10 degC daily cycle and 5 % multiple presence | temperature bins {_fa(conf1_b)};"
-        f" plain {_fa(conf1)}, compensated {_fa(conf1_t)} | {at_most_one(conf1_b)} (temperature bins) |",
+        f"| <= 1 false alarm/yr on >= 2,000 healthy 1-day windows (reference) | the false-alarm check's"
+        f" windows: {_fa(ref_check)}, 95 % interval {_interval(ref_check)}; per-cell sd {_fa(ref_check_b)},"
+        f" {_interval(ref_check_b)}; the tables' windows: {_fa(sc)}, per-cell sd {_fa(sc_b)} |"
+        f" {at_most_one(ref_check or sc)}; per-cell sd {at_most_one(ref_check_b or sc_b)} |",
+        f"| same, with a +-10 degC daily cycle and 5 % multiple presence | the false-alarm check's windows:"
+        f" plain {_fa(same_check)}, 95 % interval {_interval(same_check)}; temperature bins"
+        f" {_fa(same_check_b)}, {_interval(same_check_b)}; the tables' windows: plain {_fa(conf1)}, temperature"
+        f" bins {_fa(conf1_b)}, compensated {_fa(conf1_t)} | {at_most_one(same_check or conf1)} (plain, the"
+        f" service's default); temperature bins {at_most_one(same_check_b or conf1_b)} |",
         f"| calibrated across seasons (one-season baseline) | temperature bins {_fa(across_b)}, 95 % interval"
         f" {_interval(across_b)}; compensated {_fa(across_t)} | {at_most_one(across_b)} (temperature bins) |",
         f"| f1 (issue 12): healthy one-day window sd <= 0.1 % of f1 at {c['trucks_per_day']} trucks/day,"
@@ -253,6 +260,10 @@ def discussion(result: StudyResult) -> str:
         "- Thresholds for at most one false alarm a year with back-to-back windows of L days: the DI's is the",
         "  empirical 1 - L/365.25 quantile of its healthy windows; the score's is norm.isf(L/365.25)",
         "  (2.78 for one day), fixed in advance. 'False alarms/yr' counts healthy windows over it.",
+        f"- False-alarm check: {c.get('false_alarm_windows', 0):,} more healthy one-day windows against the same"
+        " baseline, for the reference setting and the same-season confounded one (sections 'false-alarm"
+        " check'): at one false alarm a year the tables' windows expect 5.5 alarms, too few to tell one"
+        " baseline's rate from the target.",
         "",
         "## How the cost is kept to minutes, and why the false-alarm rate is still honest",
         "",
@@ -402,7 +413,8 @@ def discussion(result: StudyResult) -> str:
         "",
         "- Works: one vehicle class at a constant temperature: the score's healthy distribution is N(0, 1)"
         " to within the measurement and the guard's shift (one-day false alarms"
-        f" {_fa(sc)}, interval {_interval(sc)}) and it sees the 10 % part-through crack within a day with"
+        f" {_fa(ref_check)}, interval {_interval(ref_check)}, on the false-alarm check's windows against"
+        f" the same baseline; {_fa(sc)} on the tables') and it sees the 10 % part-through crack within a day with"
         " the pre-filter (tables). Days to 90 % detection of 10 % part-through, score,"
         f" {chosen}: {days_to_detection(_d(result, ref, 'score', chosen, 'part_through_1_10'))}.",
         "- Long windows (reference, "

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["DetectionRow", "HealthyRow", "PresenceRow", "StudyResult"]
+__all__ = ["FALSE_ALARM_CHECK", "DetectionRow", "HealthyRow", "PresenceRow", "StudyResult"]
+
+#: Scenario suffix of the false-alarm check's rows (`StudyConfig.false_alarm_windows`): the
+#: same baseline as the scenario's own rows, more healthy one-day windows.
+FALSE_ALARM_CHECK = "false-alarm check"
 
 
 @dataclass(frozen=True)

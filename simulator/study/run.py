@@ -62,7 +62,7 @@ from simulator import scenario as scen
 from simulator.progress import ProgressBar
 from simulator.study.config import CONFOUNDED_STATES, HEALTHY, REFERENCE_STATES, StudyConfig
 from simulator.study.engine import BridgeState, passage_measurements, simulate_passages, state_scenario
-from simulator.study.results import DetectionRow, HealthyRow, PresenceRow, StudyResult
+from simulator.study.results import FALSE_ALARM_CHECK, DetectionRow, HealthyRow, PresenceRow, StudyResult
 from simulator.traffic import REFERENCE_TEMPERATURE_C, Climate, TrafficDraws, draw_traffic
 
 __all__ = ["Pool", "run_study"]
@@ -739,6 +739,7 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
         exclusion: str,
         with_temperature: bool,
         healthy_pool_rows: NDArray[np.int64] | None = None,
+        false_alarm_check: bool = False,
     ) -> tuple[list[HealthyRow], list[DetectionRow]]:
         healthy_rows: list[HealthyRow] = []
         detection_rows: list[DetectionRow] = []
@@ -806,6 +807,35 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
                         n_false_alarms=n_fa,
                     )
                 )
+            if false_alarm_check and days == 1 and cfg.false_alarm_windows:
+                check_rng = np.random.default_rng([cfg.seed, cutoff_index, zlib.crc32(label.encode()), 1])
+                extra = _exclude_flagged(
+                    _draw_index(check_rng, hpool, cfg.false_alarm_windows, m, window_targets, pool_grid),
+                    hpool,
+                    exclusion,
+                )
+                checked = tuple(x for x in ("score", "score_Tb") if x in daf_stats)
+                x_stats = _window_statistics(
+                    base, cells, extra, hpool, cutoff_index, groups, checked, binned_cells=binned_cells
+                )
+                for name, values in x_stats.items():
+                    v = values[np.isfinite(values)]
+                    n_fa = int(_alarms(name, v, thresholds[name]).sum())
+                    healthy_rows.append(
+                        HealthyRow(
+                            scenario=f"{label}, {FALSE_ALARM_CHECK}",
+                            statistic=name,
+                            cutoff=_cutoff_label(cutoff),
+                            window_days=days,
+                            n_windows=int(v.size),
+                            mean=float(v.mean()),
+                            sd=float(v.std(ddof=1)),
+                            p99=float(np.quantile(v, 0.99)),
+                            threshold=thresholds[name],
+                            false_alarms_per_year=n_fa / max(1, v.size) / alpha,
+                            n_false_alarms=n_fa,
+                        )
+                    )
             for state in states:
                 if state.key == HEALTHY.key:
                     continue
@@ -858,6 +888,7 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
             None,
             "none",
             False,
+            false_alarm_check=cutoff == cfg.cutoff_hz,
         )
     # Pool check: the healthy false-alarm count again on half the reference pool.
     chosen = cfg.cutoffs_hz.index(cfg.cutoff_hz)
@@ -899,6 +930,7 @@ def run_study(cfg: StudyConfig, progress_enabled: bool = True) -> StudyResult:
                 wt,
                 rule,
                 True,
+                false_alarm_check=label == "confounded, same season",
             )
         for kind, name in ((1, "follower in the same lane"), (2, "truck in the other lane")):
             mask = hpool.kind == kind
