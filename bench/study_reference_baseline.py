@@ -35,7 +35,7 @@ from app.analysis.static_estimate import filter_span_samples
 from simulator import scenario as scen
 from simulator.study.config import HEALTHY, StudyConfig
 from simulator.study.engine import state_scenario
-from simulator.study.run import SAMPLING_RATE_HZ, _build_pools, _Cells, _cell_moments, _draw_index
+from simulator.study.run import SAMPLING_RATE_HZ, _build_pools, _cell_moments, _Cells, _draw_index
 from simulator.traffic import REFERENCE_TEMPERATURE_C, Climate, draw_traffic
 
 ALPHA = 1.0 / 365.25  # one-day windows, one false alarm a year
