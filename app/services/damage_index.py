@@ -6,7 +6,11 @@ one query over the accumulator table, on numpy arrays (no Python object per row)
 
 Beside the DI, each window gets the calibrated damage score (`app.analysis.damage_score`)
 and the DI's noise floor, from the same accumulator cells and the baseline's bins (their
-count, mean and std) and stored calibration: no extra query, and a rebuild stays exact.
+count, mean and std) and stored calibration: no extra query, and a rebuild stays exact. A
+bridge with temperature bins (`app.analysis.temperature_bins`) scores (sensor, velocity x
+temperature) cells instead, summed from the DAF rows of the windows' passages and of the
+baseline's members (one query each; `load_bins`, `temperature_window_cells`): no accumulator
+of its own, so no bridge that does not opt in pays for them on the write path.
 """
 
 from __future__ import annotations
