@@ -69,6 +69,6 @@ def test_an_auto_rule_stays_normal_on_healthy_windows_and_fires_on_a_damaged_one
         assert rule.state == "firing"
         events = list(session.scalars(select(AlertEvent).where(AlertEvent.rule_id == rule_id)))
         assert [e.to_state for e in events] == ["firing"]
-        assert rule.last_value > 10
         expected = score_threshold(false_alarm_probability(86_400.0, 1.0))
+        assert rule.last_value > expected + 3  # far above it, not a marginal crossing
         assert events[0].details["trigger_threshold"] == pytest.approx(expected)
