@@ -30,12 +30,13 @@ import numpy as np
 from scipy import stats
 
 from app.analysis.binning import velocity_bins
+from app.analysis.damage_index import mean_and_std_from_sums
 from app.analysis.damage_score import calibrate_score, damage_scores, pooled_residual_sd
 from app.analysis.static_estimate import filter_span_samples
 from simulator import scenario as scen
 from simulator.study.config import HEALTHY, StudyConfig
 from simulator.study.engine import state_scenario
-from simulator.study.run import SAMPLING_RATE_HZ, _build_pools, _cell_moments, _Cells, _draw_index
+from simulator.study.run import SAMPLING_RATE_HZ, _build_pools, _Cells, _draw_index
 from simulator.traffic import REFERENCE_TEMPERATURE_C, Climate, draw_traffic
 
 ALPHA = 1.0 / 365.25  # one-day windows, one false alarm a year
@@ -72,7 +73,7 @@ def main() -> None:
     base_index = _draw_index(local, pool, 1, cfg.days_baseline * m, None)[0]
     sums = cells.sums(base_index[None, :], daf)
     n_b = sums["n"][0]
-    mean_b, cell_sd = _cell_moments(n_b, sums["s"][0], sums["ss"][0])
+    mean_b, cell_sd = mean_and_std_from_sums(n_b, sums["s"][0], sums["ss"][0])
     sd_b = pooled_residual_sd(n_b, cell_sd)
     guarded = calibrate_score(
         daf[base_index],

@@ -100,6 +100,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import sparse, special, stats
 
+from app.analysis.damage_index import mean_and_std_from_sums
+
 __all__ = [
     "GUARD_CONFIDENCE",
     "MIN_PSEUDO_WINDOWS",
@@ -641,6 +643,7 @@ class _BaselineCells:
     x: sparse.csr_matrix
     shape: tuple[int, int, int]  # (3, n_sensors, n_bins): count, sum, sum of squares
     n_passages: int
+    totals: NDArray[np.float64]  # shape ``shape``: every passage's sums, each counted once
 
     def weighted(self, weights: NDArray[np.float64]) -> NDArray[np.float64]:
         """Cell sums with each passage counted ``weights[:, i]`` times: shape (n_draws, 3, n_sensors,
@@ -652,17 +655,8 @@ def _baseline_cells(daf: NDArray[np.float64], velocity_bin: NDArray[np.int64]) -
     _, cell_of_passage = np.unique(velocity_bin, return_inverse=True)
     n_bins = int(cell_of_passage.max()) + 1
     x = _passage_cell_matrix(daf, cell_of_passage, n_bins)
-    return _BaselineCells(x, (3, daf.shape[1], n_bins), daf.shape[0])
-
-
-def _mean_var(
-    count: NDArray[np.float64], total: NDArray[np.float64], total_sq: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Each cell's mean and sample variance (ddof=1) from its sums (NaN where undefined)."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = total / count
-        var = np.where(count >= 2, (total_sq - total * mean) / (count - 1.0), np.nan)
-    return mean, np.maximum(var, 0.0)
+    shape = (3, daf.shape[1], n_bins)
+    return _BaselineCells(x, shape, daf.shape[0], np.asarray(x.sum(axis=0)).reshape(shape))
 
 
 def _cumulants(
@@ -717,8 +711,9 @@ def _baseline_error_ratios(
     (``sd*_z`` the baseline*'s pooled sd of the cell's sensor), each weighed by the chance that a
     window uses the cell.
     """
-    count, total, total_sq = cells.weighted(np.ones((cells.n_passages, 1)))[0]
-    mean, var = _mean_var(count, total, total_sq)
+    count, total, total_sq = cells.totals
+    mean, sd = mean_and_std_from_sums(count, total, total_sq)
+    var = sd**2
     share = count / cells.n_passages
     window_count = np.maximum(passages_per_window * share, 1e-12)
     in_window = stats.binom.sf(min_window_passages - 1, passages_per_window, share)
@@ -728,8 +723,9 @@ def _baseline_error_ratios(
         size = min(batch, n_draws - first)
         weights = rng.poisson(1.0, (cells.n_passages, size)).astype(np.float64)
         d_count, d_total, d_sq = np.moveaxis(cells.weighted(weights), 1, 0)
-        d_mean, d_var = _mean_var(d_count, d_total, d_sq)
-        sd_var = pooled_residual_sd(d_count, np.sqrt(d_var))[..., None] ** 2
+        d_mean, d_sd = mean_and_std_from_sums(d_count, d_total, d_sq)
+        d_var = d_sd**2
+        sd_var = pooled_residual_sd(d_count, d_sd)[..., None] ** 2
         with np.errstate(invalid="ignore", divide="ignore"):
             v = sd_var * (1.0 / window_count + 1.0 / d_count)
             real = (var / window_count + (d_mean - mean) ** 2) / v
@@ -875,7 +871,7 @@ def _pseudo_window_q(
     """``Q`` and ``k`` of each of `calibrate_score`'s pseudo-windows."""
     m = passages_per_window
     x = cells.x
-    all_count, all_sum, all_sq = np.asarray(x.sum(axis=0)).reshape(cells.shape)
+    all_count, all_sum, all_sq = cells.totals
     batch = max(1, min(_CALIBRATION_BATCH_ENTRIES // x.shape[1], _CALIBRATION_BATCH_ENTRIES // m))
     qs = np.empty(n_pseudo_windows)
     ks = np.empty(n_pseudo_windows)
@@ -891,8 +887,7 @@ def _pseudo_window_q(
         b_count, b_sum, b_sq = all_count - w_count, all_sum - w_sum, all_sq - sums[:, 2]
         with np.errstate(invalid="ignore", divide="ignore"):
             w_mean = w_sum / w_count
-        b_mean, b_var = _mean_var(b_count, b_sum, b_sq)
-        cell_sd = np.sqrt(b_var)
+        b_mean, cell_sd = mean_and_std_from_sums(b_count, b_sum, b_sq)
         sd = cell_sd if per_cell_sd else pooled_residual_sd(b_count, cell_sd)  # else (size, n_sensors)
         z, used = _cell_z(
             w_count, w_mean, b_count, b_mean, sd, min_window_passages, min_baseline_passages, per_cell_sd

@@ -53,8 +53,14 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
 
-from app.analysis.damage_index import damage_index_windows
-from app.analysis.damage_score import calibrate_score, damage_score, damage_scores, pooled_residual_sd
+from app.analysis.damage_index import damage_index_windows, mean_and_std_from_sums
+from app.analysis.damage_score import (
+    ScoreCalibration,
+    calibrate_score,
+    damage_score,
+    damage_scores,
+    pooled_residual_sd,
+)
 from app.analysis.presence import check_multiple_presence
 from app.analysis.static_estimate import filter_span_samples
 from app.analysis.temperature import detrended_daf, fit_temperature_model, temperature_adjusted
@@ -349,16 +355,6 @@ def _mean(s: NDArray[np.float64], n: NDArray[np.float64]) -> NDArray[np.float64]
         return np.where(n > 0, s / n, np.nan)
 
 
-def _cell_moments(
-    n: NDArray[np.float64], s: NDArray[np.float64], ss: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Each cell's mean and sample sd (ddof=1; NaN below 2 passages) from its count and sums."""
-    mean = _mean(s, n)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        var = np.where(n >= 2, (ss - s * mean) / (n - 1.0), np.nan)
-    return mean, np.sqrt(np.maximum(var, 0.0))
-
-
 @dataclass
 class _BinnedBaseline:
     """The baseline in (sensor, velocity bin, temperature bin) cells, each with its own sd."""
@@ -383,40 +379,24 @@ class _Baseline:
 
 
 def _binned_baseline(
-    cfg: StudyConfig,
     cells: _Cells,
     daf: NDArray[np.float64],
     index: NDArray[np.int64],
     m_window: int,
-    seed: int,
+    calibrate: Callable[..., ScoreCalibration],
     with_pooled: bool,
-    alpha: float,
 ) -> _BinnedBaseline:
-    """The temperature-binned baseline; ``with_pooled`` adds the sensors' pooled sd and its
-    calibration, for the comparison that shows why each cell keeps its own."""
+    """The temperature-binned baseline, calibrated by `_baseline`'s ``calibrate``;
+    ``with_pooled`` adds the sensors' pooled sd and its calibration, for the comparison that
+    shows why each cell keeps its own."""
     sums = cells.sums(index[None, :], daf)
     n = sums["n"][0]
-    mean, cell_sd = _cell_moments(n, sums["s"][0], sums["ss"][0])
+    mean, cell_sd = mean_and_std_from_sums(n, sums["s"][0], sums["ss"][0])
     rows = index[index >= 0]
-    calibration = calibrate_score(
-        daf[rows],
-        cells.bins[rows],
-        m_window,
-        n_pseudo_windows=cfg.pseudo_windows,
-        seed=seed,
-        per_cell_sd=True,
-        false_alarm_probability_per_window=alpha,
-    )
+    calibration = calibrate(daf[rows], cells.bins[rows], m_window, per_cell_sd=True)
     if not with_pooled:
         return _BinnedBaseline(n, mean, cell_sd, calibration)
-    pooled = calibrate_score(
-        daf[rows],
-        cells.bins[rows],
-        m_window,
-        n_pseudo_windows=cfg.pseudo_windows,
-        seed=seed,
-        false_alarm_probability_per_window=alpha,
-    )
+    pooled = calibrate(daf[rows], cells.bins[rows], m_window)
     return _BinnedBaseline(n, mean, cell_sd, calibration, pooled_residual_sd(n, cell_sd), pooled)
 
 
@@ -438,7 +418,7 @@ def _baseline(
     daf = pool.daf[:, cutoff, :]
     sums = cells.sums(index[None, :], daf, pool.temperature_c if with_temperature else None)
     n, s, ss = sums["n"][0], sums["s"][0], sums["ss"][0]
-    mean, cell_sd = _cell_moments(n, s, ss)
+    mean, cell_sd = mean_and_std_from_sums(n, s, ss)
     sd = pooled_residual_sd(n, cell_sd)
     rows = index[index >= 0]
     calibrate = functools.partial(
@@ -455,9 +435,7 @@ def _baseline(
         calibration_temp = calibrate(detrended, cells.bins[rows], m_window)
     binned = None
     if binned_cells is not None:
-        binned = _binned_baseline(
-            cfg, binned_cells, daf, index, m_window, rng_seed, with_pooled_binned, alpha
-        )
+        binned = _binned_baseline(binned_cells, daf, index, m_window, calibrate, with_pooled_binned)
     return _Baseline(n, mean, sd, calibration, temp_model, calibration_temp, binned)
 
 
