@@ -47,6 +47,27 @@ def make_bridge(session: Session, name: str = "Synthetic bridge", **overrides: o
     return bridge
 
 
+def build_active_baseline(
+    session: Session, bridge: Bridge, start: datetime, end: datetime, name: str = "healthy"
+) -> Baseline:
+    """The service's baseline of the bridge's processed passages in [start, end) (its vehicle
+    class, two-truck passages left out), built and activated as the API's POST does."""
+    from app.services.baselines import create_baseline
+
+    baseline, _ = create_baseline(
+        session,
+        bridge,
+        name=name,
+        start=start,
+        end=end,
+        vehicle_class=None,
+        activate=True,
+        include_multiple_presence=False,
+        now=datetime.now(UTC),
+    )
+    return baseline
+
+
 def add_active_baseline(
     session: Session,
     bridge: Bridge,

@@ -11,7 +11,6 @@ from sqlalchemy.orm import Session
 from app.alerts.indicators import false_alarm_probability_of
 from app.analysis.damage_index import mean_and_std_from_sums
 from app.analysis.damage_score import calibrate_score
-from app.analysis.temperature_bins import cell_keys, temperature_bins
 from app.db.models import Baseline, BaselineBin, Bridge
 from app.db.repositories.baselines import (
     ScoreCalibrationRow,
@@ -27,7 +26,7 @@ from app.db.repositories.baselines import (
 )
 from app.db.repositories.windows import lock_bridge_and_windows
 from app.errors import Conflict, ExistingResource, InvalidInput, field_error
-from app.services.damage_index import DiRules, SensorLayout, recompute_windows
+from app.services.damage_index import DiRules, SensorLayout, binned_members, recompute_windows
 
 #: A period still being processed settles within a few worker polls.
 UNSETTLED_RETRY_AFTER_S = 5
@@ -87,12 +86,8 @@ def calibrate(session: Session, bridge: Bridge, baseline: Baseline) -> None:
     scores compare (`app.services.damage_index.load_bins`).
     """
     members = member_daf_matrix(session, baseline.id, [s.id for s in bridge.sensors])
-    daf, cells = members.daf, members.velocity_bin
     width = bridge.temperature_bin_width_c
-    if width is not None:
-        keep = np.isfinite(members.temperature_c) & ~members.multiple_presence
-        daf = daf[keep]
-        cells = cell_keys(cells[keep], temperature_bins(members.temperature_c[keep], width))
+    daf, cells = (members.daf, members.velocity_bin) if width is None else binned_members(members, width)
     m = passages_per_window(len(daf), bridge.window_s, baseline.period_start, baseline.period_end)
     result = calibrate_score(
         daf,

@@ -37,6 +37,7 @@ from app.analysis.temperature_bins import cell_keys, cell_statistics, temperatur
 from app.db.models import Bridge
 from app.db.repositories.baselines import (
     BinArrays,
+    MemberDafs,
     active_baseline_id,
     baseline_bin_arrays,
     member_daf_matrix,
@@ -147,6 +148,15 @@ def temperature_bin_width_of(bins: BinArrays) -> float | None:
     return None if bins.calibration is None else bins.calibration.temperature_bin_width_c
 
 
+def binned_members(members: MemberDafs, width_c: float) -> tuple[np.ndarray, np.ndarray]:
+    """The members a temperature-binned score is built from (single-truck, with a temperature):
+    their DAF rows and (velocity x temperature) cell keys. The calibration and the baseline's
+    cells both take them from here, so they see the same passages."""
+    keep = np.isfinite(members.temperature_c) & ~members.multiple_presence
+    keys = cell_keys(members.velocity_bin[keep], temperature_bins(members.temperature_c[keep], width_c))
+    return members.daf[keep], keys
+
+
 def load_bins(session: Session, baseline_id: int, layout: SensorLayout) -> BinArrays | None:
     """The baseline's bins and calibration and, for a temperature-binned calibration, its
     (sensor, velocity x temperature) cells from the members' DAF rows (one more query)."""
@@ -154,10 +164,8 @@ def load_bins(session: Session, baseline_id: int, layout: SensorLayout) -> BinAr
     width = None if bins is None else temperature_bin_width_of(bins)
     if bins is None or width is None:
         return bins
-    members = member_daf_matrix(session, baseline_id, layout.sensor_ids)
-    keep = np.isfinite(members.temperature_c) & ~members.multiple_presence
-    keys = cell_keys(members.velocity_bin[keep], temperature_bins(members.temperature_c[keep], width))
-    column, key, count, mean, std = cell_statistics(members.daf[keep], keys)
+    daf, keys = binned_members(member_daf_matrix(session, baseline_id, layout.sensor_ids), width)
+    column, key, count, mean, std = cell_statistics(daf, keys)
     sensor_ids = np.asarray(layout.sensor_ids, dtype=np.int64)[column]
     cells = BinArrays(bins.vehicle_class, sensor_ids, key, count, mean, std, bins.calibration)
     return replace(bins, score_cells=cells)

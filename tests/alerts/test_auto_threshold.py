@@ -12,10 +12,9 @@ from app.analysis.damage_score import false_alarm_probability, score_threshold
 from app.clock import utc_now
 from app.db.engine import unit_of_work
 from app.db.models import AlertEvent, AlertRule, Bridge
-from app.services.baselines import create_baseline
 from app.worker.loop import Worker
 from tests.alerts.conftest import fast_settings
-from tests.factories import T0, fleet, make_bridge
+from tests.factories import T0, build_active_baseline, fleet, make_bridge
 
 DAY = timedelta(days=1)
 
@@ -38,17 +37,7 @@ def test_an_auto_rule_stays_normal_on_healthy_windows_and_fires_on_a_damaged_one
     Worker(factory, settings).drain()
     with unit_of_work(factory) as session:
         bridge = session.get(Bridge, bridge_id)
-        create_baseline(
-            session,
-            bridge,
-            name="healthy",
-            start=T0,
-            end=T0 + 3 * DAY,
-            vehicle_class=None,
-            activate=True,
-            include_multiple_presence=False,
-            now=utc_now(),
-        )
+        build_active_baseline(session, bridge, T0, T0 + 3 * DAY)
     with unit_of_work(factory, read_only=True) as session:
         assert session.get(AlertRule, rule_id).state == "normal"
         assert session.scalars(select(AlertEvent)).all() == []

@@ -8,16 +8,15 @@ import pytest
 from sqlalchemy import select
 
 from app.analysis.damage_score import false_alarm_probability, score_threshold
-from app.clock import utc_now
 from app.db.engine import unit_of_work
 from app.db.models import Baseline, Bridge, DamageWindow
 from app.db.repositories.baselines import baseline_bin_arrays
 from app.db.repositories.windows import accumulator_arrays
-from app.services.baselines import SCORE_PSEUDO_WINDOWS, create_baseline
+from app.services.baselines import SCORE_PSEUDO_WINDOWS
 from app.services.damage_index import DiRules, SensorLayout, compute_scores, window_cells
 from app.services.windows import window_bounds
 from app.worker.loop import Worker
-from tests.factories import T0, fleet, make_bridge
+from tests.factories import T0, build_active_baseline, fleet, make_bridge
 from tests.scratch import score_from_scratch
 from tests.worker.test_worker import settings_for
 
@@ -33,17 +32,7 @@ def _build(factory, database_url: str) -> int:
         bridge_id = bridge.id
     assert Worker(factory, settings_for(database_url)).drain() == 200
     with unit_of_work(factory) as session:
-        create_baseline(
-            session,
-            session.get(Bridge, bridge_id),
-            name="healthy",
-            start=T0,
-            end=T0 + 3 * DAY,
-            vehicle_class=None,
-            activate=True,
-            include_multiple_presence=False,
-            now=utc_now(),
-        )
+        build_active_baseline(session, session.get(Bridge, bridge_id), T0, T0 + 3 * DAY)
     return bridge_id
 
 

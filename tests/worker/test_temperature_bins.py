@@ -16,13 +16,12 @@ import pytest
 from sqlalchemy import select
 
 from app.analysis.damage_score import calibrate_score, damage_score, false_alarm_probability
-from app.clock import utc_now
 from app.db.engine import unit_of_work
 from app.db.models import Baseline, BaselineMember, Bridge, DamageWindow, Passage, PassageDaf
-from app.services.baselines import SCORE_CALIBRATION_SEED, SCORE_PSEUDO_WINDOWS, create_baseline
+from app.services.baselines import SCORE_CALIBRATION_SEED, SCORE_PSEUDO_WINDOWS
 from app.services.windows import window_bounds
 from app.worker.loop import Worker
-from tests.factories import T0, fleet, make_bridge
+from tests.factories import T0, build_active_baseline, fleet, make_bridge
 from tests.scratch import di_from_scratch
 from tests.worker.test_worker import settings_for
 
@@ -56,17 +55,7 @@ def _build(factory, database_url: str) -> int:
         bridge_id = bridge.id
     assert Worker(factory, settings_for(database_url)).drain() == 225
     with unit_of_work(factory) as session:
-        create_baseline(
-            session,
-            session.get(Bridge, bridge_id),
-            name="healthy",
-            start=T0,
-            end=T0 + 3 * DAY,
-            vehicle_class=None,
-            activate=True,
-            include_multiple_presence=False,
-            now=utc_now(),
-        )
+        build_active_baseline(session, session.get(Bridge, bridge_id), T0, T0 + 3 * DAY)
     # A day processed with the baseline active: the worker's own path (its cache of the bins).
     with unit_of_work(factory) as session:
         bridge = session.get(Bridge, bridge_id)
