@@ -35,6 +35,7 @@ import numpy as np
 from scipy import stats
 
 from app.analysis.binning import velocity_bins
+from app.analysis.damage_index import mean_and_std_from_sums
 from app.analysis.damage_score import GUARD_CONFIDENCE, calibrate_score, damage_scores, pooled_residual_sd
 from app.analysis.static_estimate import filter_span_samples
 from simulator import scenario as scen
@@ -93,6 +94,7 @@ def main() -> None:
     guarded_names = [f"guarded {c:g}" for c in confidences]
     totals = dict.fromkeys([*guarded_names, "three", "two"], 0)
     over_stated = dict.fromkeys(totals, 0)
+    baseline_rates: dict[str, list[float]] = {name: [] for name in totals}
     n_scored = 0
     for p in range(args.pools):
         rows = np.arange(p * rows_per_pool, (p + 1) * rows_per_pool)
@@ -102,10 +104,9 @@ def main() -> None:
             rng = np.random.default_rng([args.seed, p, b])
             base = rng.integers(0, rows.size, BASELINE_PASSAGES)
             sums = cells.sums(base[None, :], d)
-            n_b, mean_b = sums["n"][0], _mean(sums["s"][0], sums["n"][0])
-            with np.errstate(invalid="ignore", divide="ignore"):
-                var = np.where(n_b >= 2, (sums["ss"][0] - sums["s"][0] * mean_b) / (n_b - 1.0), np.nan)
-            sd_b = pooled_residual_sd(n_b, np.sqrt(np.maximum(var, 0.0)))
+            n_b = sums["n"][0]
+            mean_b, cell_sd = mean_and_std_from_sums(n_b, sums["s"][0], sums["ss"][0])
+            sd_b = pooled_residual_sd(n_b, cell_sd)
             guarded = {
                 name: calibrate_score(
                     d[base],
@@ -130,6 +131,7 @@ def main() -> None:
             for name in totals:
                 totals[name] += counts[name]
                 over_stated[name] += counts[name] > args.windows * alpha
+                baseline_rates[name].append(counts[name] / args.windows / alpha)
             n_scored += args.windows
             print(
                 f"pool {p} baseline {b}: mean_z2 {three.mean_z2:.3f}, dispersion {three.dispersion:.2f},"
@@ -147,7 +149,8 @@ def main() -> None:
         "total: "
         + ", ".join(
             f"{label} {totals[n]} of {n_scored} = {per_year[n]:.2f}/yr ({over_stated[n]} of {n_baselines}"
-            " baselines over the stated rate)"
+            f" baselines over the stated rate; single baselines {min(baseline_rates[n]):.2f}"
+            f" to {max(baseline_rates[n]):.2f}/yr)"
             for n, label in names.items()
         )
         + f"; expected at the stated rate: {n_scored * alpha:.0f}, 1.00/yr;"
