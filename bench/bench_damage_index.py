@@ -5,7 +5,10 @@ velocity bins per window: 219,000 rows, an active baseline), starts ``shm serve
 --no-worker`` on loopback and times the request. Beside it, in the same run: the HTTP
 floor (``GET /healthz``), and a baseline activation (lock the bridge and its windows,
 recompute and store the 365 windows' DI; rolled back each time), wall time and CPU
-(this process plus, on PostgreSQL, its server backend, from /proc).
+(this process plus, on PostgreSQL, its server backend, from /proc). The GET is timed three
+ways: the year unchanged between requests; the last window rewritten before each (what the
+worker does to a live bridge's current day); every window rewritten before each (as after an
+activation: no view of this process's window cache, ``app.services.window_cache``, stands).
 Targets: damage-index p50 under 10 ms; activation under 200 ms.
 Run: .venv/bin/python bench/bench_damage_index.py [--sqlite]
 """
@@ -20,6 +23,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
@@ -130,14 +134,34 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def timed_gets(client: httpx.Client, path: str, n: int) -> list[float]:
+def timed_gets(
+    client: httpx.Client, path: str, n: int, before: Callable[[int], None] | None = None
+) -> list[float]:
+    """Wall ms of `n` GETs of `path`; ``before(i)`` runs untimed before the i-th."""
     times = []
-    for _ in range(n):
+    for i in range(n):
+        if before is not None:
+            before(i)
         started = time.perf_counter()
         response = client.get(path)
         times.append((time.perf_counter() - started) * 1e3)
         response.raise_for_status()
     return times
+
+
+def rewriter(engine, bridge_id: int, every_window: bool) -> Callable[[int], None]:  # type: ignore[no-untyped-def]
+    """A write the worker makes between two reads: the current (last) window's counts, or,
+    as an activation does, every window's; committed, so each read sees new row versions."""
+
+    def rewrite(i: int) -> None:
+        which = "" if every_window else "AND window_start = (SELECT max(window_start) FROM damage_windows)"
+        with engine.begin() as connection:
+            connection.execute(
+                text(f"UPDATE damage_windows SET n_passages = n_passages + 1 WHERE bridge_id = :b {which}"),
+                {"b": bridge_id},
+            )
+
+    return rewrite
 
 
 def backend_cpu_s(pid: int | None) -> float:
@@ -231,6 +255,8 @@ def main() -> None:
             cpu_after = process_cpu_s(server.pid) + sum(map(backend_cpu_s, backend_pids(engine, url)))
             get_cpu_ms = (cpu_after - cpu_before) / args.requests * 1e3
             floor = timed_gets(client, "/healthz", args.requests)
+            one_new = timed_gets(client, path, args.requests, rewriter(engine, bridge_id, every_window=False))
+            all_new = timed_gets(client, path, args.requests, rewriter(engine, bridge_id, every_window=True))
         walls, cpus, machine = activation_ms(factory, bridge_id, args.activations)
         backend = "SQLite" if args.sqlite else "PostgreSQL"
         print(
@@ -240,6 +266,8 @@ def main() -> None:
         print(f"{'what':<62} {'median ms':>10} {'p95 ms':>8}")
         for label, values in [
             ("GET damage-index (stored DI), one server process", stored),
+            ("  the same, the last window rewritten before each request", one_new),
+            ("  the same, every window rewritten before each request", all_new),
             ("HTTP floor: GET /healthz", floor),
             ("baseline activation, wall", walls),
             ("baseline activation, CPU (this process + server backend)", cpus),

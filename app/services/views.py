@@ -21,9 +21,18 @@ from app.analysis.damage_score import MIN_PSEUDO_WINDOWS
 from app.analysis.f1_window import f1_from_sum_columns, mean_from_sum_columns
 from app.db.models import Baseline, Bridge
 from app.db.repositories.baselines import baseline_bins, baselines_after, count_bins, get_baseline
-from app.db.repositories.windows import StoredWindows, most_frequent_class, pattern_sums, windows_between
+from app.db.repositories.windows import (
+    StoredWindows,
+    most_frequent_class,
+    pattern_sums,
+    versioned_windows_between,
+    window_versions,
+    windows_at,
+    windows_between,
+)
 from app.errors import NotFound
 from app.services.bridges import require_bridge_with_active_baseline
+from app.services.window_cache import WindowViewCache
 
 
 @dataclass(frozen=True)
@@ -269,23 +278,94 @@ def damage_index_page(
     cursor: datetime | None,
     limit: int,
 ) -> WindowPage:
-    """Stored windows overlapping [start, end), oldest first; ``cursor`` resumes a listing."""
+    """Stored windows overlapping [start, end), oldest first; ``cursor`` resumes a listing.
+
+    The views come from `WINDOW_VIEWS` where the window's row is unchanged since one was made
+    (PostgreSQL); they are shared between requests, so read-only.
+    """
     bridge, baseline = require_bridge_with_active_baseline(session, bridge_id)
-    if cursor is None:
-        windows = windows_between(session, bridge.id, start, end, limit + 1)
-    else:  # a cursor is the start of the first window not yet returned
-        first = cursor if start is None else max(cursor, start)
-        windows = windows_between(session, bridge.id, first, end, limit + 1, from_start=True)
+    bounds = (start, end) if cursor is None else (cursor if start is None else max(cursor, start), end)
+    # A cursor is the start of the first window not yet returned.
+    from_start = cursor is not None
     threshold = score_threshold_of(baseline, bridge.window_s)
+    page = _cached_window_views(session, bridge.id, bounds, from_start, limit, threshold)
+    if page is None:
+        windows = windows_between(session, bridge.id, *bounds, limit + 1, from_start=from_start)
+        views = window_views(windows.first(limit), threshold)
+        next_start = windows.window_start[limit] if windows.n_windows > limit else None
+    else:
+        views, next_start = page
     return WindowPage(
         bridge_id=bridge.id,
         baseline=baseline,
         damage_score_threshold=threshold,
         min_passages_per_bin=bridge.min_passages_per_bin,
         min_dynamic_increment=bridge.min_dynamic_increment,
-        windows=window_views(windows.first(limit), threshold),
-        next_start=windows.window_start[limit] if windows.n_windows > limit else None,
+        windows=views,
+        next_start=next_start,
     )
+
+
+#: This process's window views, keyed by their rows' versions (`app.services.window_cache`).
+WINDOW_VIEWS: WindowViewCache[WindowView] = WindowViewCache()
+
+
+def _cached_window_views(
+    session: Session,
+    bridge_id: int,
+    bounds: tuple[datetime | None, datetime | None],
+    from_start: bool,
+    limit: int,
+    threshold: float | None,
+) -> tuple[list[WindowView], datetime | None] | None:
+    """The page's views and the next page's start, fetching only the windows whose rows
+    changed since their views were made; None without row versions (SQLite).
+
+    When most of the page changed (an activation rewrites every window) the page is read in
+    one range statement, cheaper than naming each window. When a window changed between the
+    versions' read and the windows', the page is read again in one statement, so that no
+    page mixes two states of the bridge.
+    """
+    versions = window_versions(session, bridge_id, *bounds, limit + 1, from_start=from_start)
+    if versions is None:
+        return None
+    next_start = versions[limit][0] if len(versions) > limit else None
+    keys = [(bridge_id, start_us) for _, start_us, _ in versions[:limit]]
+    stamps = [(version, threshold) for _, _, version in versions[:limit]]
+    views = WINDOW_VIEWS.get_many(keys, stamps)
+    missing = [i for i, view in enumerate(views) if view is None]
+    if not missing:
+        return cast(list[WindowView], views), next_start
+    if len(missing) <= len(keys) // 2:
+        stored, stored_versions = windows_at(session, bridge_id, [versions[i][0] for i in missing])
+        if [version for _, version in stored_versions] == [stamps[i][0] for i in missing]:
+            made = window_views(stored, threshold)
+            WINDOW_VIEWS.put_many((keys[i], stamps[i], view) for i, view in zip(missing, made, strict=True))
+            for i, view in zip(missing, made, strict=True):
+                views[i] = view
+            return cast(list[WindowView], views), next_start
+    return _read_page_whole(session, bridge_id, bounds, from_start, limit, threshold)
+
+
+def _read_page_whole(
+    session: Session,
+    bridge_id: int,
+    bounds: tuple[datetime | None, datetime | None],
+    from_start: bool,
+    limit: int,
+    threshold: float | None,
+) -> tuple[list[WindowView], datetime | None]:
+    """The page in one statement, its views kept for the next reads."""
+    stored, versions = versioned_windows_between(
+        session, bridge_id, *bounds, limit + 1, from_start=from_start
+    )
+    next_start = stored.window_start[limit] if stored.n_windows > limit else None
+    made = window_views(stored.first(limit), threshold)
+    WINDOW_VIEWS.put_many(
+        ((bridge_id, start_us), (version, threshold), view)
+        for (start_us, version), view in zip(versions[:limit], made, strict=True)
+    )
+    return made, next_start
 
 
 def daf_pattern(

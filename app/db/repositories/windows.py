@@ -18,6 +18,7 @@ from typing import Any, NamedTuple, cast
 import numpy as np
 import orjson
 from sqlalchemy import (
+    BigInteger,
     ColumnElement,
     Integer,
     Select,
@@ -34,7 +35,7 @@ from sqlalchemy import (
 )
 from sqlalchemy import cast as sql_cast
 from sqlalchemy.dialects import postgresql, sqlite
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import InstrumentedAttribute, Session
 
 from app.db.base import UTCDateTime
 from app.db.models import Bridge, DamageWindow, WindowAccumulator
@@ -134,11 +135,15 @@ def share_bridges(
     return {row[0]: BridgeState(*row[:7]) for row in rows}
 
 
+#: PostgreSQL's row version of the one table a statement reads.
+_XMIN: ColumnElement[int] = literal_column("CAST(CAST(xmin AS text) AS bigint)", type_=BigInteger)
+
+
 @functools.cache
 def _share_bridges_statement(postgres: bool, exclusive: bool) -> Select[*tuple[Any, ...]]:
     """`share_bridges`' statement, built once (every batch a worker writes runs it first)."""
     b = cast(Table, Bridge.__table__).c
-    version = literal_column("CAST(CAST(xmin AS text) AS bigint)") if postgres else null()
+    version = _XMIN if postgres else null()
     return (
         select(
             b.id,
@@ -742,6 +747,107 @@ def _windows_statement(has_start: bool, from_start: bool, has_end: bool) -> Sele
     return stmt.order_by(w.window_start).limit(bindparam("limit", type_=Integer()))
 
 
+#: A window row's version: PostgreSQL's ``xmin`` (the transaction that wrote the row as it
+#: now stands: every UPDATE writes a new row version, whichever writer and column) with
+#: ``updated_at`` beside it (microseconds since the epoch), so that a 32-bit transaction id
+#: that wrapped around, or a database restored under a running process, cannot pass for a
+#: version already seen.
+WindowVersion = tuple[int, int]
+
+
+def window_versions(
+    session: Session,
+    bridge_id: int,
+    start: datetime | None,
+    end: datetime | None,
+    limit: int,
+    *,
+    from_start: bool = False,
+) -> list[tuple[datetime, int, WindowVersion]] | None:
+    """(start, start as microseconds since the epoch, version) of the windows `windows_between`
+    would return, in its order; None on SQLite, which has no row versions.
+
+    A few integers a window: what a reader needs to tell whether a view it made of a window
+    earlier still stands, without fetching the window (integers, since hashing a datetime
+    costs a microsecond, a year's page of them as much as the rest of the lookup).
+    """
+    if not is_postgresql(session):
+        return None
+    stmt = _versions_statement(start is not None, from_start, end is not None)
+    params = {"bridge_id": bridge_id, "start": start, "end": end, "limit": limit}
+    return [(row[0], row[1], (row[2], row[3])) for row in fetch_tuples_binary(session, stmt, params)]
+
+
+def windows_at(
+    session: Session, bridge_id: int, starts: Sequence[datetime]
+) -> tuple[StoredWindows, list[tuple[int, WindowVersion]]]:
+    """The stored windows starting at `starts` (PostgreSQL), oldest first, and their (start in
+    microseconds since the epoch, version).
+
+    A window deleted meanwhile is absent; its caller compares the versions with those it
+    expected, which also tells a window rewritten since it read them.
+    """
+    params = {"bridge_id": bridge_id, "starts": list(starts)}
+    return _with_versions(fetch_tuples_binary(session, _windows_at_statement(), params))
+
+
+def versioned_windows_between(
+    session: Session,
+    bridge_id: int,
+    start: datetime | None,
+    end: datetime | None,
+    limit: int,
+    *,
+    from_start: bool = False,
+) -> tuple[StoredWindows, list[tuple[int, WindowVersion]]]:
+    """`windows_between` (PostgreSQL) with each window's (start in microseconds since the
+    epoch, version): one statement, one state."""
+    stmt = _versioned_statement(start is not None, from_start, end is not None)
+    params = {"bridge_id": bridge_id, "start": start, "end": end, "limit": limit}
+    return _with_versions(fetch_tuples_binary(session, stmt, params))
+
+
+def _with_versions(
+    rows: Sequence[Sequence[Any]],
+) -> tuple[StoredWindows, list[tuple[int, WindowVersion]]]:
+    n_columns = len(StoredWindows._fields)
+    versions = [(row[n_columns], (row[n_columns + 1], row[n_columns + 2])) for row in rows]
+    return _stored_windows([row[:n_columns] for row in rows]), versions
+
+
+def _epoch_us(column: ColumnElement[Any] | InstrumentedAttribute[Any]) -> ColumnElement[int]:
+    # PostgreSQL's EXTRACT gives a numeric: exact to the microsecond.
+    return sql_cast(func.extract("epoch", column) * 1_000_000, BigInteger)
+
+
+#: (start in microseconds since the epoch, xmin, updated_at in microseconds since the epoch).
+_VERSION_COLUMNS = (_epoch_us(DamageWindow.window_start), _XMIN, _epoch_us(DamageWindow.updated_at))
+
+
+@functools.cache
+def _versions_statement(has_start: bool, from_start: bool, has_end: bool) -> Select[*tuple[Any, ...]]:
+    """`window_versions`' query: `windows_between`'s, with the versions for its columns."""
+    statement = _windows_statement(has_start, from_start, has_end)
+    return statement.with_only_columns(DamageWindow.window_start, *_VERSION_COLUMNS)
+
+
+@functools.cache
+def _versioned_statement(has_start: bool, from_start: bool, has_end: bool) -> Select[*tuple[Any, ...]]:
+    statement = _windows_statement(has_start, from_start, has_end)
+    return statement.add_columns(*_VERSION_COLUMNS)
+
+
+@functools.cache
+def _windows_at_statement() -> Select[*tuple[Any, ...]]:
+    w = DamageWindow
+    return (
+        select(*_STORED_WINDOW_COLUMNS, *_VERSION_COLUMNS)
+        .where(w.bridge_id == bindparam("bridge_id"))
+        .where(w.window_start == func.any(bindparam("starts", type_=postgresql.ARRAY(UTCDateTime()))))
+        .order_by(w.window_start)
+    )
+
+
 def delete_derived_windows(session: Session, bridge_id: int) -> None:
     session.execute(delete(WindowAccumulator).where(WindowAccumulator.bridge_id == bridge_id))
     session.execute(delete(DamageWindow).where(DamageWindow.bridge_id == bridge_id))
@@ -754,6 +860,7 @@ __all__ = [
     "StoredWindows",
     "WindowDi",
     "WindowF1Sums",
+    "WindowVersion",
     "accumulator_array_chunks",
     "accumulator_arrays",
     "add_to_accumulators",
@@ -763,7 +870,10 @@ __all__ = [
     "share_bridges",
     "store_window_di",
     "upsert_windows",
+    "versioned_windows_between",
     "window_starts_of",
+    "window_versions",
+    "windows_at",
     "windows_between",
 ]
 
