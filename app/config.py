@@ -52,6 +52,15 @@ class Settings(BaseSettings):
         "before parsing: a parsed value costs about 32 bytes.",
     )
     max_values_per_batch: int = Field(default=4_194_304, gt=0, description="The same for a batch body.")
+    ingest_on_event_loop_max_samples: int = Field(
+        default=131_072,
+        ge=0,
+        description="On PostgreSQL, a single passage of at most this many samples in all (15 x 2,000 is "
+        "30,000) is validated and stored on the server's event loop instead of a worker thread: "
+        "the thread hop and the GIL hand-offs around it cost more CPU than the work (README "
+        "'Limits and timeouts'). 0: always a worker thread; set it when PostgreSQL is across a "
+        "network, where the insert's round trip would hold the event loop.",
+    )
 
     # Concurrency and timeouts (README "Limits and timeouts").
     max_concurrent_requests: int | None = Field(

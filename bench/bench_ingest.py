@@ -11,7 +11,7 @@ posts N pre-serialised passages and reports passages/s, p50/p95 latency and CPU 
 passage of the server process, of the client and of the PostgreSQL backends serving the
 server, beside:
 
-* the target, 150 passages/s (JSON arrays) and, for traces sent as base64 of little-endian
+* the target, 250 passages/s (JSON arrays) and, for traces sent as base64 of little-endian
   float32 (``strain_encoding: "f32le-base64"``, run beside the JSON one on the same database),
   400 passages/s at no more than half the JSON path's server CPU per passage;
 * the same server on SQLite (a baseline measured in the same run);
@@ -21,6 +21,10 @@ server, beside:
 With ``--baseline-rev REV`` it prints only the CPU per passage of this tree against REV's (a
 temporary git worktree served by this venv, on a database its own migrations built), both
 encodings, in alternating rounds: the server process's, and its PostgreSQL backends'.
+With ``--event-loop-ab`` it prints only passages/s and server CPU per passage with small
+passages stored on the event loop (the default) against ``SHM_INGEST_ON_EVENT_LOOP_MAX_SAMPLES=0``
+(a worker thread), alternating, on ``--api-processes`` processes and ``--api-concurrency``
+connections.
 
 Client and server share this machine's cores, so the HTTP figures are a lower bound for the
 server alone. Run: ``.venv/bin/python bench/bench_ingest.py [--passages 600] [--concurrency 4]``
@@ -125,9 +129,17 @@ def build_bodies(n: int, prefix: str, encoding: str = "json") -> list[bytes]:
 class Server:
     """One uvicorn process serving the app against `database_url`; stopped by its own pid."""
 
-    def __init__(self, database_url: str, uvicorn_options: tuple[str, ...] = (), tree: Path = ROOT) -> None:
+    def __init__(
+        self,
+        database_url: str,
+        uvicorn_options: tuple[str, ...] = (),
+        tree: Path = ROOT,
+        settings_env: dict[str, str] | None = None,
+    ) -> None:
         self.port = free_port()
-        env = os.environ | {"SHM_DATABASE_URL": database_url, "SHM_LOG_LEVEL": "WARNING"}
+        env = (
+            os.environ | {"SHM_DATABASE_URL": database_url, "SHM_LOG_LEVEL": "WARNING"} | (settings_env or {})
+        )
         command = [
             sys.executable,
             "-m",
@@ -278,8 +290,9 @@ def run_http(
     client_kind: str = "raw",
     encoding: str = "json",
     tree: Path = ROOT,
+    settings_env: dict[str, str] | None = None,
 ) -> dict[str, float]:
-    server = Server(database_url, uvicorn_options, tree)
+    server = Server(database_url, uvicorn_options, tree, settings_env)
     try:
         bridge = httpx.post(
             server.base_url + "/v1/bridges", json=bridge_body(f"bench {uuid.uuid4().hex[:6]}")
@@ -490,6 +503,53 @@ def compare_with_revision(revision: str, n: int, concurrency: int, rounds: int) 
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 
+def compare_event_loop(n: int, api_processes: int, concurrency: int, rounds: int) -> None:
+    """Passages/s and server CPU per passage with small passages stored on the event loop (the
+    default) against ``SHM_INGEST_ON_EVENT_LOOP_MAX_SAMPLES=0`` (a worker thread), alternating,
+    both encodings, `api_processes` API processes, on PostgreSQL."""
+    name, url = create_database("shm_bench_ingest")
+    settings = {"event loop": {}, "worker thread": {"SHM_INGEST_ON_EVENT_LOOP_MAX_SAMPLES": "0"}}
+    options = ("--workers", str(api_processes)) if api_processes > 1 else ()
+    results: dict[tuple[str, str], list[dict[str, float]]] = {}
+    try:
+        for round_ in range(rounds):
+            for label, env in settings.items():
+                for encoding in ("json", "f32le-base64"):
+                    row = run_http(
+                        f"{label}-{encoding}-{round_}".replace(" ", ""),
+                        url,
+                        n,
+                        concurrency,
+                        options,
+                        encoding=encoding,
+                        settings_env=env,
+                    )
+                    results.setdefault((label, encoding), []).append(row)
+    finally:
+        drop_database(name)
+    print(
+        f"{api_processes} API process(es), {concurrency} connections, {rounds} alternating rounds of "
+        f"{n} passages (median, then all runs)"
+    )
+    for encoding in ("json", "f32le-base64"):
+        for label in settings:
+            runs = results[(label, encoding)]
+            for what, unit in (("per_s", "passages/s"), ("server_cpu_ms", "server CPU ms/passage")):
+                values = [run[what] for run in runs]
+                print(
+                    f"  {encoding:<14}{label:<15}{unit:<24}{statistics.median(values):>8.2f}   "
+                    f"{' '.join(f'{v:.2f}' for v in values)}"
+                )
+        loop_cpu, thread_cpu = (
+            statistics.median(run["server_cpu_ms"] for run in results[(label, encoding)])
+            for label in settings
+        )
+        print(
+            f"  {encoding}: server CPU per passage, event loop / worker thread {loop_cpu / thread_cpu:.2f}x"
+        )
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--passages", type=int, default=600)
@@ -502,11 +562,29 @@ def main() -> None:
         help="also measure PostgreSQL with this many API processes (uvicorn --workers; 1: skip)",
     )
     parser.add_argument(
+        "--api-concurrency",
+        type=int,
+        default=16,
+        help="connections for the several-process rows (default 16, 8 a process: each process "
+        "waits on PostgreSQL part of the time, so it needs more requests in flight than one does)",
+    )
+    parser.add_argument(
         "--baseline-rev",
         help="only compare this tree's server CPU per passage with this git revision's, alternating",
     )
-    parser.add_argument("--rounds", type=int, default=3, help="alternating rounds of --baseline-rev")
+    parser.add_argument(
+        "--event-loop-ab",
+        action="store_true",
+        help="only compare small passages stored on the event loop (the default) with a worker "
+        "thread, alternating, --api-processes processes and --api-concurrency connections",
+    )
+    parser.add_argument(
+        "--rounds", type=int, default=3, help="alternating rounds of --baseline-rev or --event-loop-ab"
+    )
     args = parser.parse_args()
+    if args.event_loop_ab:
+        compare_event_loop(args.passages, args.api_processes, args.api_concurrency, args.rounds)
+        return
     if args.baseline_rev:
         compare_with_revision(args.baseline_rev, args.passages, args.concurrency, args.rounds)
         return
@@ -552,12 +630,12 @@ def main() -> None:
                 for encoding, label in (("json", ""), ("f32le-base64", ", f32le-b64")):
                     rows.append(
                         (
-                            f"PostgreSQL{label}, {args.api_processes} API",
+                            f"PostgreSQL{label}, {args.api_processes} API, {args.api_concurrency} conn",
                             run_http(
                                 f"pg-{encoding}-x{args.api_processes}",
                                 url,
                                 args.passages,
-                                2 * args.concurrency,
+                                args.api_concurrency,
                                 many,
                                 encoding=encoding,
                             ),
@@ -572,17 +650,17 @@ def main() -> None:
             rows.append(("SQLite (baseline)", run_http("sqlite", url, args.passages, args.concurrency)))
 
     print(
-        f"{'database, client':<32}{'passages/s':>12}{'p50 ms':>10}{'p95 ms':>10}{'body KB':>10}"
+        f"{'database, client':<40}{'passages/s':>12}{'p50 ms':>10}{'p95 ms':>10}{'body KB':>10}"
         f"{'server CPU ms/passage':>24}{'client CPU ms/passage':>24}{'PostgreSQL CPU ms/passage':>28}"
     )
     for label, row in rows:
         print(
-            f"{label:<32}{row['per_s']:>12.1f}{row['p50_ms']:>10.1f}{row['p95_ms']:>10.1f}{row['body_kb']:>10.0f}"
+            f"{label:<40}{row['per_s']:>12.1f}{row['p50_ms']:>10.1f}{row['p95_ms']:>10.1f}{row['body_kb']:>10.0f}"
             f"{row['server_cpu_ms']:>24.2f}{row['client_cpu_ms']:>24.2f}"
             f"{'' if label.startswith('SQLite') else format(row['database_cpu_ms'], '.2f'):>28}"
         )
-    print(f"{'target':<32}{TARGET_PER_S:>12.1f}")
-    print(f"{'target, f32le-b64':<32}{TARGET_COMPACT_PER_S:>12.1f}{'':>30}{'<= half of JSON':>24}")
+    print(f"{'target':<40}{TARGET_PER_S:>12.1f}")
+    print(f"{'target, f32le-b64':<40}{TARGET_COMPACT_PER_S:>12.1f}{'':>30}{'<= half of JSON':>24}")
     by_label = dict(rows)
     for label, floor in floors.items():
         ratio = by_label[label]["server_cpu_ms"] / floor.cpu_ms

@@ -122,6 +122,26 @@ def _samples_bound(series: object) -> int:
     return base64_samples_bound(series) if isinstance(series, str) else 0
 
 
+def _on_event_loop(body: object, settings: Settings) -> bool:
+    """Whether to validate and store this passage on the event loop: a small one on PostgreSQL.
+
+    Its work (a few ms of CPU, one autocommit insert on a pooled connection) costs less than
+    handing it to a worker thread and back: with the hop, and the GIL passing between the loop
+    and the thread at every release (numpy, zstd, the socket), a passage took 1.5 times the
+    server CPU in the compact encoding and 1.16 times in JSON (`bench/bench_ingest.py
+    --event-loop-ab`, medians of three alternating rounds on two API processes).
+    The loop is busy for that time, as it already is while parsing the body; a large passage, or
+    SQLite (whose write lock may be held by the worker for a while), takes the thread.
+    """
+    limit = settings.ingest_on_event_loop_max_samples
+    if limit == 0 or settings.database_url.startswith("sqlite"):
+        return False
+    strain = body.get("strain_microstrain") if isinstance(body, dict) else None
+    if not isinstance(strain, dict):
+        return False  # refused by validation: the thread, as any other refusal
+    return sum(map(_samples_bound, strain.values())) <= limit
+
+
 def _validated_passage(body: object, settings: Settings) -> PassageInput:
     check_trace_sizes(body, settings.max_samples_per_trace)
     return validate_passage(body)
@@ -180,19 +200,20 @@ async def ingest_passage(bridge_id: BridgeId, body: PassageJsonBody, request: Re
 
 async def _ingest(request: Request, bridge_id: int, body: object) -> Response:
     state = request.app.state
-    # The loop's executor rather than anyio's thread limiter (run_in_threadpool): the hop skips
-    # the limiter's bookkeeping; the concurrency limit already bounds the requests that wait.
-    outcome, read = await asyncio.get_running_loop().run_in_executor(
-        None,
-        functools.partial(
-            _ingest_and_commit,
-            state.session_factory,
-            bridge_id,
-            body,
-            state.settings,
-            get_sensor_code_cache(request),
-        ),
+    work = functools.partial(
+        _ingest_and_commit,
+        state.session_factory,
+        bridge_id,
+        body,
+        state.settings,
+        get_sensor_code_cache(request),
     )
+    if _on_event_loop(body, state.settings):
+        outcome, read = work()
+    else:
+        # The loop's executor rather than anyio's thread limiter (run_in_threadpool): the hop skips
+        # the limiter's bookkeeping; the concurrency limit already bounds the requests that wait.
+        outcome, read = await asyncio.get_running_loop().run_in_executor(None, work)
     return Response(
         read.model_dump_json(),
         status_code=202 if outcome.created else 200,

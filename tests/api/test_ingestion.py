@@ -12,7 +12,7 @@ from sqlalchemy import create_engine, select
 from app.db.models import Passage
 from app.db.trace_codec import DEFAULT_STEP_MICROSTRAIN
 from tests.api.helpers import MEASURED_AT, at, count_rows, stored_trace
-from tests.synthetic import SENSORS, passage_body
+from tests.synthetic import SENSORS, bridge_body, passage_body
 
 
 def post(client: TestClient, bridge: dict, body: dict):
@@ -201,3 +201,41 @@ def test_passage_for_a_bridge_removed_behind_the_api_is_404_not_500(
         response = post(client, bridge, passage_body("after", MEASURED_AT, 20.0))
         assert response.status_code == 404, response.text
     assert count_rows(database_url) == (0, 0)
+
+
+def test_a_small_passage_is_stored_on_the_event_loop_and_a_large_one_in_a_thread(
+    make_client, database_url: str, monkeypatch
+) -> None:  # type: ignore[no-untyped-def]
+    """Both paths store the same passage and answer alike; which one runs is chosen by size
+    (PostgreSQL only: SQLite always takes the thread)."""
+    import app.api.passages as passages_route
+
+    hops: list[str] = []
+    real_work = passages_route._ingest_and_commit
+
+    def recorded_work(*args, **kwargs):  # type: ignore[no-untyped-def]
+        hops.append("loop" if _in_event_loop_thread() else "thread")
+        return real_work(*args, **kwargs)
+
+    monkeypatch.setattr(passages_route, "_ingest_and_commit", recorded_work)
+    n_samples = len(passage_body("probe", MEASURED_AT, 20.0)["strain_microstrain"]["A1"]) * len(SENSORS)
+    stored = []
+    for limit in (n_samples, n_samples - 1, 0):
+        client = make_client(ingest_on_event_loop_max_samples=limit)
+        bridge = client.post("/v1/bridges", json=bridge_body(f"paths {limit}")).json()
+        body = passage_body("same", MEASURED_AT, 20.0, decimals=6, noise_microstrain=0.5, seed=4)
+        response = post(client, bridge, body)
+        assert response.status_code == 202, response.text
+        assert post(client, bridge, body).status_code == 200  # a retry, on the same path
+        stored.append(stored_trace(database_url, response.json()["id"]))
+    on_loop = "loop" if database_url.startswith("postgresql") else "thread"
+    assert hops == [on_loop, on_loop, "thread", "thread", "thread", "thread"]
+    assert all(codes == stored[0][0] and np.array_equal(trace, stored[0][1]) for codes, trace in stored)
+
+
+def _in_event_loop_thread() -> bool:
+    try:
+        asyncio.get_running_loop()
+    except RuntimeError:
+        return False
+    return True
