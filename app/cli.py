@@ -69,7 +69,7 @@ def _exposed_without_keys(settings: Settings, host: str) -> bool:
 def cmd_serve(args: argparse.Namespace, settings: Settings) -> int:
     import uvicorn
 
-    from app.api.server import uvicorn_options
+    from app.api.server import reuse_port_socket, uvicorn_options
     from app.main import create_app
 
     if not args.no_migrate:
@@ -83,7 +83,19 @@ def cmd_serve(args: argparse.Namespace, settings: Settings) -> int:
         return 2
     app = create_app(settings, run_worker=not args.no_worker)
     # Keep-alive, header and connection limits (README "Limits and timeouts").
-    uvicorn.run(app, host=args.host, port=args.port, **uvicorn_options(settings))
+    options = uvicorn_options(settings)
+    if args.reuse_port:
+        try:
+            sock = reuse_port_socket(args.host, args.port)
+        except OSError as exc:
+            print(
+                f"shm serve: cannot listen on {args.host}:{args.port} with SO_REUSEPORT: {exc}",
+                file=sys.stderr,
+            )
+            return 2
+        uvicorn.Server(uvicorn.Config(app, host=args.host, port=args.port, **options)).run(sockets=[sock])
+    else:
+        uvicorn.run(app, host=args.host, port=args.port, **options)
     return 0
 
 
@@ -293,6 +305,13 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--no-migrate", action="store_true", help="do not migrate the database first")
     serve.add_argument(
         "--open", action="store_true", help="serve a non-loopback address even while no API key exists"
+    )
+    serve.add_argument(
+        "--reuse-port",
+        action="store_true",
+        help="listen with SO_REUSEPORT (Linux): several `shm serve --no-worker --reuse-port` on one "
+        "port share its connections, spread by the kernel (run `shm migrate` once first and give "
+        "them --no-migrate)",
     )
     serve.set_defaults(func=cmd_serve)
 

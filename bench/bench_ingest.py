@@ -1,7 +1,7 @@
 """Ingestion throughput over HTTP: passages of 15 sensors x 2,000 samples into PostgreSQL.
 
 Starts one real uvicorn server process (``app.main:create_app --factory``, worker off; then, with
-``--api-processes N``, N of them behind one port as ``uvicorn --workers N``, the README's
+``--api-processes N``, N ``shm serve --reuse-port`` processes sharing one port, the README's
 stateless replicas) on
 127.0.0.1 and a free port, against a fresh PostgreSQL database that this script creates and
 migrates (falls back to SQLite, with a note, when PostgreSQL is unreachable). A client with a
@@ -127,7 +127,12 @@ def build_bodies(n: int, prefix: str, encoding: str = "json") -> list[bytes]:
 
 
 class Server:
-    """One uvicorn process serving the app against `database_url`; stopped by its own pid."""
+    """The app served against `database_url` on a free loopback port; stopped by its own pids.
+
+    One uvicorn process (``uvicorn_options`` passed on), or with
+    ``reuse_port`` N > 0, N ``shm serve --reuse-port`` processes sharing the port, the kernel
+    spreading connections among them (the README's replicas on one machine).
+    """
 
     def __init__(
         self,
@@ -135,6 +140,7 @@ class Server:
         uvicorn_options: tuple[str, ...] = (),
         tree: Path = ROOT,
         settings_env: dict[str, str] | None = None,
+        reuse_port: int = 0,
     ) -> None:
         self.port = free_port()
         env = (
@@ -155,32 +161,57 @@ class Server:
             "--no-access-log",
             *uvicorn_options,
         ]
+        if reuse_port:
+            command = [
+                sys.executable,
+                "-m",
+                "app.cli",
+                "serve",
+                "--no-worker",
+                "--no-migrate",
+                "--reuse-port",
+            ]
+            command += ["--host", "127.0.0.1", "--port", str(self.port)]
         if os.environ.get("SHM_BENCH_SERVER_SCRIPT"):  # e.g. a profiling wrapper, given the port
             command = [sys.executable, os.environ["SHM_BENCH_SERVER_SCRIPT"], str(self.port)]
-        self.process = subprocess.Popen(command, cwd=tree, env=env)  # `app` imported from `tree`
+        # `app` imported from `tree`
+        self.processes = [subprocess.Popen(command, cwd=tree, env=env) for _ in range(max(reuse_port, 1))]
         self.base_url = f"http://127.0.0.1:{self.port}"
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             try:
-                if httpx.get(self.base_url + "/readyz", timeout=1).status_code == 200:
-                    return
+                ready = httpx.get(self.base_url + "/readyz", timeout=1).status_code == 200
             except httpx.HTTPError:
-                time.sleep(0.2)
+                ready = False
+            if ready and self._listeners() >= len(self.processes):
+                return
+            time.sleep(0.2)
         self.stop()
-        raise RuntimeError("the server did not become ready in 30 s")
+        raise RuntimeError("the server did not become ready in 60 s")
+
+    def _listeners(self) -> int:
+        """Processes listening on the port: one socket per ``--reuse-port`` process (``ss``)."""
+        if len(self.processes) == 1:
+            return 1
+        listing = subprocess.run(
+            ["ss", "-ltnpH", f"sport = :{self.port}"], capture_output=True, text=True, check=False
+        ).stdout
+        return len(listing.splitlines())
 
     def cpu_s(self) -> float:
-        """User + system CPU time so far of the server process and its children (uvicorn's
+        """User + system CPU time so far of the server processes and their children (uvicorn's
         ``--workers`` processes), s (Linux /proc)."""
-        return sum(map(_process_cpu_s, _process_tree(self.process.pid)))
+        return sum(_process_cpu_s(pid) for process in self.processes for pid in _process_tree(process.pid))
 
     def stop(self) -> None:
-        self.process.terminate()
-        try:
-            self.process.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait()
+        for process in self.processes:
+            process.terminate()
+        for process in self.processes:
+            try:
+                process.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
 
 
 def _process_cpu_s(pid: int) -> float:
@@ -291,8 +322,9 @@ def run_http(
     encoding: str = "json",
     tree: Path = ROOT,
     settings_env: dict[str, str] | None = None,
+    reuse_port: int = 0,
 ) -> dict[str, float]:
-    server = Server(database_url, uvicorn_options, tree, settings_env)
+    server = Server(database_url, uvicorn_options, tree, settings_env, reuse_port)
     try:
         bridge = httpx.post(
             server.base_url + "/v1/bridges", json=bridge_body(f"bench {uuid.uuid4().hex[:6]}")
@@ -509,7 +541,6 @@ def compare_event_loop(n: int, api_processes: int, concurrency: int, rounds: int
     both encodings, `api_processes` API processes, on PostgreSQL."""
     name, url = create_database("shm_bench_ingest")
     settings = {"event loop": {}, "worker thread": {"SHM_INGEST_ON_EVENT_LOOP_MAX_SAMPLES": "0"}}
-    options = ("--workers", str(api_processes)) if api_processes > 1 else ()
     results: dict[tuple[str, str], list[dict[str, float]]] = {}
     try:
         for round_ in range(rounds):
@@ -520,9 +551,9 @@ def compare_event_loop(n: int, api_processes: int, concurrency: int, rounds: int
                         url,
                         n,
                         concurrency,
-                        options,
                         encoding=encoding,
                         settings_env=env,
+                        reuse_port=api_processes if api_processes > 1 else 0,
                     )
                     results.setdefault((label, encoding), []).append(row)
     finally:
@@ -559,7 +590,7 @@ def main() -> None:
         "--api-processes",
         type=int,
         default=2,
-        help="also measure PostgreSQL with this many API processes (uvicorn --workers; 1: skip)",
+        help="also measure PostgreSQL with this many API processes (shm serve --reuse-port; 1: skip)",
     )
     parser.add_argument(
         "--api-concurrency",
@@ -624,9 +655,8 @@ def main() -> None:
                 )
             )
             if args.api_processes > 1:
-                # The README's deployment: stateless API processes, one a core; the GIL caps one
-                # process at about one core's worth of requests.
-                many = ("--workers", str(args.api_processes))
+                # The README's deployment: stateless API processes, one a core, sharing the port
+                # (`shm serve --reuse-port`); the GIL caps one process at about one core.
                 for encoding, label in (("json", ""), ("f32le-base64", ", f32le-b64")):
                     rows.append(
                         (
@@ -636,8 +666,8 @@ def main() -> None:
                                 url,
                                 args.passages,
                                 args.api_concurrency,
-                                many,
                                 encoding=encoding,
+                                reuse_port=args.api_processes,
                             ),
                         )
                     )

@@ -18,6 +18,7 @@ The body timeout is ASGI middleware (`app.api.timeouts`).
 from __future__ import annotations
 
 import asyncio
+import socket
 from typing import Any
 
 import orjson
@@ -108,3 +109,27 @@ def uvicorn_options(settings: Settings) -> dict[str, Any]:
         "log_config": None,
         "access_log": False,
     }
+
+
+def reuse_port_socket(host: str, port: int) -> socket.socket:
+    """A TCP socket bound to (`host`, `port`) with ``SO_REUSEPORT`` (Linux), for ``shm serve
+    --reuse-port``.
+
+    Several processes that each bind such a socket share the port, and the kernel spreads new
+    connections among them by a hash of each connection's addresses. With one socket shared by
+    forked processes (``uvicorn --workers``) each connection goes to whichever process is
+    waiting in ``accept`` first, so a client's burst of keep-alive connections can all land on
+    one process while the others idle.
+    """
+    if not hasattr(socket, "SO_REUSEPORT"):
+        raise OSError("SO_REUSEPORT is not available on this platform")
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+        sock.bind((host, port))
+    except OSError:
+        sock.close()
+        raise
+    return sock

@@ -197,3 +197,40 @@ def test_two_api_processes_give_the_same_answers(two_apis: list[str]) -> None:
         assert second.get("/v1/bridges").status_code == 401  # keys exist now: both processes require them
         assert first.post(f"/v1/keys/{key_id}/revoke", headers=auth).status_code == 200
         assert second.get("/v1/bridges", headers=auth).status_code == 401  # revoked everywhere (TTL 0 here)
+
+
+def _listening_pids(port: int) -> set[int]:
+    """Processes with a listening socket on `port` (``ss``, as root or for one's own processes)."""
+    listing = subprocess.run(
+        ["ss", "-ltnpH", f"sport = :{port}"], capture_output=True, text=True, check=True
+    ).stdout
+    return {
+        int(field.split("=", 1)[1]) for field in listing.replace(",", " ").split() if field.startswith("pid=")
+    }
+
+
+def test_api_processes_with_reuse_port_share_one_port(postgres_url: str) -> None:
+    """Two `shm serve --reuse-port` on one port both listen and both answer: new connections
+    keep being answered while either one is stopped."""
+    port = _free_port()
+    env = os.environ | {"SHM_DATABASE_URL": postgres_url, "SHM_LOG_LEVEL": "WARNING"}
+    command = [sys.executable, "-m", "app.cli", "serve", "--no-worker", "--no-migrate", "--reuse-port"]
+    command += ["--host", "127.0.0.1", "--port", str(port)]
+    processes = [subprocess.Popen(command, cwd=ROOT, env=env) for _ in range(2)]
+    try:
+        pids = {process.pid for process in processes}
+        assert _wait_for(lambda: _listening_pids(port) == pids, 30), "both processes must listen"
+        answers = []
+        for process in processes:
+            for _ in range(20):  # each a new connection, to whichever process the kernel picks
+                answers.append(httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=5).status_code)
+            process.terminate()
+            process.wait(timeout=15)
+            if process is processes[0]:
+                assert _wait_for(lambda: _listening_pids(port) == {processes[1].pid}, 15)
+        assert answers == [200] * 40
+    finally:
+        for process in processes:
+            if process.poll() is None:
+                process.terminate()
+                process.wait(timeout=15)
