@@ -284,21 +284,20 @@ def damage_index_page(
     (PostgreSQL); they are shared between requests, so read-only.
     """
     bridge, baseline = require_bridge_with_active_baseline(session, bridge_id)
-    bounds = (start, end) if cursor is None else (cursor if start is None else max(cursor, start), end)
-    # A cursor is the start of the first window not yet returned.
-    from_start = cursor is not None
-    threshold = score_threshold_of(baseline, bridge.window_s)
-    page = _cached_window_views(session, bridge.id, bounds, from_start, limit, threshold)
-    if page is None:
-        windows = windows_between(session, bridge.id, *bounds, limit + 1, from_start=from_start)
-        views = window_views(windows.first(limit), threshold)
-        next_start = windows.window_start[limit] if windows.n_windows > limit else None
-    else:
-        views, next_start = page
+    query = _PageQuery(
+        bridge_id=bridge.id,
+        # A cursor is the start of the first window not yet returned.
+        start=start if cursor is None else (cursor if start is None else max(cursor, start)),
+        end=end,
+        from_start=cursor is not None,
+        limit=limit,
+        threshold=score_threshold_of(baseline, bridge.window_s),
+    )
+    views, next_start = _cached_window_views(session, query) or _read_page_once(session, query)
     return WindowPage(
         bridge_id=bridge.id,
         baseline=baseline,
-        damage_score_threshold=threshold,
+        damage_score_threshold=query.threshold,
         min_passages_per_bin=bridge.min_passages_per_bin,
         min_dynamic_increment=bridge.min_dynamic_increment,
         windows=views,
@@ -306,17 +305,33 @@ def damage_index_page(
     )
 
 
+@dataclass(frozen=True)
+class _PageQuery:
+    """A page of a bridge's windows: its bounds, its length and the score threshold it shows."""
+
+    bridge_id: int
+    start: datetime | None
+    end: datetime | None
+    from_start: bool
+    limit: int
+    threshold: float | None
+
+
 #: This process's window views, keyed by their rows' versions (`app.services.window_cache`).
 WINDOW_VIEWS: WindowViewCache[WindowView] = WindowViewCache()
 
 
+def _read_page_once(session: Session, query: _PageQuery) -> tuple[list[WindowView], datetime | None]:
+    """The page in one statement, nothing cached (SQLite: no row versions)."""
+    windows = windows_between(
+        session, query.bridge_id, query.start, query.end, query.limit + 1, from_start=query.from_start
+    )
+    next_start = windows.window_start[query.limit] if windows.n_windows > query.limit else None
+    return window_views(windows.first(query.limit), query.threshold), next_start
+
+
 def _cached_window_views(
-    session: Session,
-    bridge_id: int,
-    bounds: tuple[datetime | None, datetime | None],
-    from_start: bool,
-    limit: int,
-    threshold: float | None,
+    session: Session, query: _PageQuery
 ) -> tuple[list[WindowView], datetime | None] | None:
     """The page's views and the next page's start, fetching only the windows whose rows
     changed since their views were made; None without row versions (SQLite).
@@ -326,43 +341,40 @@ def _cached_window_views(
     versions' read and the windows', the page is read again in one statement, so that no
     page mixes two states of the bridge.
     """
-    versions = window_versions(session, bridge_id, *bounds, limit + 1, from_start=from_start)
+    limit = query.limit
+    versions = window_versions(
+        session, query.bridge_id, query.start, query.end, limit + 1, from_start=query.from_start
+    )
     if versions is None:
         return None
     next_start = versions[limit][0] if len(versions) > limit else None
-    keys = [(bridge_id, start_us) for _, start_us, _ in versions[:limit]]
-    stamps = [(version, threshold) for _, _, version in versions[:limit]]
+    keys = [(query.bridge_id, start_us) for _, start_us, _ in versions[:limit]]
+    stamps = [(version, query.threshold) for _, _, version in versions[:limit]]
     views = WINDOW_VIEWS.get_many(keys, stamps)
     missing = [i for i, view in enumerate(views) if view is None]
     if not missing:
         return cast(list[WindowView], views), next_start
     if len(missing) <= len(keys) // 2:
-        stored, stored_versions = windows_at(session, bridge_id, [versions[i][0] for i in missing])
+        stored, stored_versions = windows_at(session, query.bridge_id, [versions[i][0] for i in missing])
         if [version for _, version in stored_versions] == [stamps[i][0] for i in missing]:
-            made = window_views(stored, threshold)
+            made = window_views(stored, query.threshold)
             WINDOW_VIEWS.put_many((keys[i], stamps[i], view) for i, view in zip(missing, made, strict=True))
             for i, view in zip(missing, made, strict=True):
                 views[i] = view
             return cast(list[WindowView], views), next_start
-    return _read_page_whole(session, bridge_id, bounds, from_start, limit, threshold)
+    return _read_page_whole(session, query)
 
 
-def _read_page_whole(
-    session: Session,
-    bridge_id: int,
-    bounds: tuple[datetime | None, datetime | None],
-    from_start: bool,
-    limit: int,
-    threshold: float | None,
-) -> tuple[list[WindowView], datetime | None]:
+def _read_page_whole(session: Session, query: _PageQuery) -> tuple[list[WindowView], datetime | None]:
     """The page in one statement, its views kept for the next reads."""
+    limit = query.limit
     stored, versions = versioned_windows_between(
-        session, bridge_id, *bounds, limit + 1, from_start=from_start
+        session, query.bridge_id, query.start, query.end, limit + 1, from_start=query.from_start
     )
     next_start = stored.window_start[limit] if stored.n_windows > limit else None
-    made = window_views(stored.first(limit), threshold)
+    made = window_views(stored.first(limit), query.threshold)
     WINDOW_VIEWS.put_many(
-        ((bridge_id, start_us), (version, threshold), view)
+        ((query.bridge_id, start_us), (version, query.threshold), view)
         for (start_us, version), view in zip(versions[:limit], made, strict=True)
     )
     return made, next_start

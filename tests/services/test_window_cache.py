@@ -166,7 +166,8 @@ def test_the_threshold_is_part_of_a_views_key(pg_factory) -> None:  # type: igno
         bridge_id = _load(session)
     with factory() as session:
         for threshold in (None, 3.5, 4.0, None):
-            made = views._cached_window_views(session, bridge_id, (None, None), False, 100, threshold)
+            query = views._PageQuery(bridge_id, None, None, False, 100, threshold)
+            made = views._cached_window_views(session, query)
             assert made is not None
             assert {w["damage_score_threshold"] for w in made[0]} == {threshold}
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import functools
 import json
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import Any, NamedTuple, cast
@@ -725,13 +725,24 @@ def windows_between(
     On PostgreSQL the rows come in the binary protocol straight from the driver: SQLAlchemy's
     per-value result processing and the text protocol's parsing were half of what was left.
     """
-    stmt = _windows_statement(start is not None, from_start, end is not None)
+    return _stored_windows(_page_rows(session, _windows_statement, bridge_id, start, end, limit, from_start))
+
+
+def _page_rows(
+    session: Session,
+    statement_for: Callable[[bool, bool, bool], Select[Any]],
+    bridge_id: int,
+    start: datetime | None,
+    end: datetime | None,
+    limit: int,
+    from_start: bool,
+) -> Sequence[Sequence[Any]]:
+    """The rows of a page of windows: `statement_for`'s statement for the bounds given, run."""
+    stmt = statement_for(start is not None, from_start, end is not None)
     params = {"bridge_id": bridge_id, "start": start, "end": end, "limit": limit}
     if is_postgresql(session):
-        rows: Sequence[Sequence[Any]] = fetch_tuples_binary(session, stmt, params)
-    else:
-        rows = session.execute(stmt, params).all()
-    return _stored_windows(rows)
+        return fetch_tuples_binary(session, stmt, params)
+    return session.execute(stmt, params).all()
 
 
 @functools.cache
@@ -773,9 +784,8 @@ def window_versions(
     """
     if not is_postgresql(session):
         return None
-    stmt = _versions_statement(start is not None, from_start, end is not None)
-    params = {"bridge_id": bridge_id, "start": start, "end": end, "limit": limit}
-    return [(row[0], row[1], (row[2], row[3])) for row in fetch_tuples_binary(session, stmt, params)]
+    rows = _page_rows(session, _versions_statement, bridge_id, start, end, limit, from_start)
+    return [(row[0], row[1], (row[2], row[3])) for row in rows]
 
 
 def windows_at(
@@ -802,9 +812,7 @@ def versioned_windows_between(
 ) -> tuple[StoredWindows, list[tuple[int, WindowVersion]]]:
     """`windows_between` (PostgreSQL) with each window's (start in microseconds since the
     epoch, version): one statement, one state."""
-    stmt = _versioned_statement(start is not None, from_start, end is not None)
-    params = {"bridge_id": bridge_id, "start": start, "end": end, "limit": limit}
-    return _with_versions(fetch_tuples_binary(session, stmt, params))
+    return _with_versions(_page_rows(session, _versioned_statement, bridge_id, start, end, limit, from_start))
 
 
 def _with_versions(
