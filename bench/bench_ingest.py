@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import base64
+import binascii
 import contextlib
 import json
 import os
@@ -61,6 +62,7 @@ import httpx
 import numpy as np
 import orjson
 import psycopg
+import pybase64
 from pg_scratch import create_database, drop_database
 from pydantic import BaseModel, ConfigDict
 from sqlalchemy import make_url, text
@@ -429,6 +431,23 @@ class Floor:
     wall_ms: float
 
 
+def base64_decode_us(repeats: int = 2000) -> tuple[float, float]:
+    """µs per decode of one trace's base64: the standard library's strict decoder, and ours."""
+    trace = np.random.default_rng(0).normal(0.0, 10.0, N_SAMPLES).astype("<f4").tobytes()
+    text = base64.b64encode(trace).decode("ascii")
+    timings = []
+    for decode in (
+        lambda: binascii.a2b_base64(text, strict_mode=True),
+        lambda: pybase64.b64decode(text, validate=True),
+    ):
+        assert decode() == trace
+        started = time.perf_counter()
+        for _ in range(repeats):
+            decode()
+        timings.append(1e6 * (time.perf_counter() - started) / repeats)
+    return timings[0], timings[1]
+
+
 def floor_cpu_ms(database_url: str, n: int, label: str, encoding: str = "json") -> Floor:
     """The work itself per passage, in this process, without HTTP: the route's own steps
     (value count, parse, validate, encode, insert and commit, on the same database).
@@ -629,6 +648,12 @@ def main() -> None:
     print(
         f"parse step per passage: FastAPI default (json.loads + pydantic) {default_ms:.2f} ms, "
         f"ours (orjson + strict model + float32) {ours_ms:.2f} ms ({default_ms / ours_ms:.1f}x)"
+    )
+
+    stdlib_us, ours_us = base64_decode_us()
+    print(
+        f"base64 decode of one {N_SAMPLES}-sample float32 trace: binascii (strict) {stdlib_us:.1f} us, "
+        f"pybase64 (validate) {ours_us:.1f} us"
     )
 
     rows: list[tuple[str, dict[str, float]]] = []

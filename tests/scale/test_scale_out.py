@@ -234,3 +234,17 @@ def test_api_processes_with_reuse_port_share_one_port(postgres_url: str) -> None
             if process.poll() is None:
                 process.terminate()
                 process.wait(timeout=15)
+
+
+def test_a_reuse_port_socket_is_tcp_so_asyncio_turns_nagle_off() -> None:
+    """asyncio sets TCP_NODELAY only on sockets whose protocol is IPPROTO_TCP (accepted ones
+    inherit the listener's); with protocol 0 responses waited for delayed ACKs."""
+    from app.api.server import reuse_port_socket
+
+    with reuse_port_socket("127.0.0.1", 0) as sock:
+        assert (sock.family, sock.type, sock.proto) == (
+            socket.AF_INET,
+            socket.SOCK_STREAM,
+            socket.IPPROTO_TCP,
+        )
+        assert sock.getsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT) == 1
