@@ -127,9 +127,10 @@ def _on_event_loop(body: object, settings: Settings) -> bool:
 
     Its work (a few ms of CPU, one autocommit insert on a pooled connection) costs less than
     handing it to a worker thread and back: with the hop, and the GIL passing between the loop
-    and the thread at every release (numpy, zstd, the socket), a passage took 1.3 times the
-    server CPU in JSON and 1.35 times in the compact encoding (`bench/bench_ingest.py
-    --event-loop-ab`: medians of three alternating rounds, two API processes, 16 connections).
+    and the thread at every release (numpy, zstd, the socket), a passage took 1.16 to 1.3 times
+    the server CPU in JSON and 1.12 to 1.35 times in the compact encoding on a thread
+    (`bench/bench_ingest.py --event-loop-ab`, two runs of three alternating rounds each, two API
+    processes, 16 connections).
     The loop is busy for that time, as it already is while parsing the body; a large passage, or
     SQLite (whose write lock may be held by the worker for a while), takes the thread.
     """
