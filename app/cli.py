@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import signal
 import sys
@@ -82,20 +83,22 @@ def cmd_serve(args: argparse.Namespace, settings: Settings) -> int:
         )
         return 2
     app = create_app(settings, run_worker=not args.no_worker)
-    # Keep-alive, header and connection limits (README "Limits and timeouts").
-    options = uvicorn_options(settings)
+    sockets = None
     if args.reuse_port:
         try:
-            sock = reuse_port_socket(args.host, args.port)
+            sockets = [reuse_port_socket(args.host, args.port)]
         except OSError as exc:
             print(
                 f"shm serve: cannot listen on {args.host}:{args.port} with SO_REUSEPORT: {exc}",
                 file=sys.stderr,
             )
             return 2
-        uvicorn.Server(uvicorn.Config(app, host=args.host, port=args.port, **options)).run(sockets=[sock])
-    else:
-        uvicorn.run(app, host=args.host, port=args.port, **options)
+    # Keep-alive, header and connection limits (README "Limits and timeouts").
+    server = uvicorn.Server(uvicorn.Config(app, host=args.host, port=args.port, **uvicorn_options(settings)))
+    with contextlib.suppress(KeyboardInterrupt):  # as uvicorn.run: a second Ctrl-C during shutdown
+        server.run(sockets=sockets)
+    if not server.started:
+        return STARTUP_FAILURE_EXIT_CODE  # as uvicorn.run: the app or the socket failed to start
     return 0
 
 
@@ -265,6 +268,8 @@ def _database_label(url: str) -> str:
 
 #: The demo's defaults: 4 passages/s and 60 s windows (the shortest a bridge may have) close a
 #: window every minute with about 240 passages in it (about 20 per speed bin over 15-18 m/s).
+#: uvicorn's exit status when the server did not start (`uvicorn.run` exits with it too).
+STARTUP_FAILURE_EXIT_CODE = 3
 DEMO_RATE_HZ = 4.0
 DEMO_WINDOW_S = 60
 

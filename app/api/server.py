@@ -126,7 +126,7 @@ def reuse_port_socket(host: str, port: int) -> socket.socket:
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     # IPPROTO_TCP, not 0: asyncio turns Nagle's algorithm off (TCP_NODELAY) only on sockets whose
     # protocol says TCP, and accepted sockets inherit the listener's. With 0 a response's last
-    # segment could wait for the client's delayed ACK, tens of ms: it halved the ingestion rate.
+    # segment could wait for the client's delayed ACK.
     sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
     try:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)

@@ -23,6 +23,7 @@ from app.db.models import Baseline, Bridge
 from app.db.repositories.baselines import baseline_bins, baselines_after, count_bins, get_baseline
 from app.db.repositories.windows import (
     StoredWindows,
+    WindowRange,
     most_frequent_class,
     pattern_sums,
     versioned_windows_between,
@@ -285,12 +286,15 @@ def damage_index_page(
     """
     bridge, baseline = require_bridge_with_active_baseline(session, bridge_id)
     query = _PageQuery(
-        bridge_id=bridge.id,
-        # A cursor is the start of the first window not yet returned.
-        start=start if cursor is None else (cursor if start is None else max(cursor, start)),
-        end=end,
-        from_start=cursor is not None,
-        limit=limit,
+        # One window more than the page: whether another page follows, and where it starts.
+        rows=WindowRange(
+            bridge.id,
+            # A cursor is the start of the first window not yet returned.
+            start if cursor is None else (cursor if start is None else max(cursor, start)),
+            end,
+            limit + 1,
+            from_start=cursor is not None,
+        ),
         threshold=score_threshold_of(baseline, bridge.window_s),
     )
     views, next_start = _cached_window_views(session, query) or _read_page_once(session, query)
@@ -307,27 +311,33 @@ def damage_index_page(
 
 @dataclass(frozen=True)
 class _PageQuery:
-    """A page of a bridge's windows: its bounds, its length and the score threshold it shows."""
+    """A page of a bridge's windows: the rows it reads and the score threshold it shows."""
 
-    bridge_id: int
-    start: datetime | None
-    end: datetime | None
-    from_start: bool
-    limit: int
+    rows: WindowRange
     threshold: float | None
+
+    @property
+    def limit(self) -> int:
+        return self.rows.limit - 1
 
 
 #: This process's window views, keyed by their rows' versions (`app.services.window_cache`).
 WINDOW_VIEWS: WindowViewCache[WindowView] = WindowViewCache()
 
 
-def _read_page_once(session: Session, query: _PageQuery) -> tuple[list[WindowView], datetime | None]:
-    """The page in one statement, nothing cached (SQLite: no row versions)."""
-    windows = windows_between(
-        session, query.bridge_id, query.start, query.end, query.limit + 1, from_start=query.from_start
-    )
+def _page_of(windows: StoredWindows, query: _PageQuery) -> tuple[list[WindowView], datetime | None]:
+    """The page's views of windows read for it, and the next page's start (None: the last page)."""
     next_start = windows.window_start[query.limit] if windows.n_windows > query.limit else None
     return window_views(windows.first(query.limit), query.threshold), next_start
+
+
+def _read_page_once(session: Session, query: _PageQuery) -> tuple[list[WindowView], datetime | None]:
+    """The page in one statement, nothing kept (SQLite: no row versions to key views by)."""
+    rows = query.rows
+    windows = windows_between(
+        session, rows.bridge_id, rows.start, rows.end, rows.limit, from_start=rows.from_start
+    )
+    return _page_of(windows, query)
 
 
 def _cached_window_views(
@@ -341,21 +351,19 @@ def _cached_window_views(
     versions' read and the windows', the page is read again in one statement, so that no
     page mixes two states of the bridge.
     """
-    limit = query.limit
-    versions = window_versions(
-        session, query.bridge_id, query.start, query.end, limit + 1, from_start=query.from_start
-    )
+    versions = window_versions(session, query.rows)
     if versions is None:
         return None
+    limit, bridge_id = query.limit, query.rows.bridge_id
     next_start = versions[limit][0] if len(versions) > limit else None
-    keys = [(query.bridge_id, start_us) for _, start_us, _ in versions[:limit]]
+    keys = [(bridge_id, start_us) for _, start_us, _ in versions[:limit]]
     stamps = [(version, query.threshold) for _, _, version in versions[:limit]]
     views = WINDOW_VIEWS.get_many(keys, stamps)
     missing = [i for i, view in enumerate(views) if view is None]
     if not missing:
         return cast(list[WindowView], views), next_start
     if len(missing) <= len(keys) // 2:
-        stored, stored_versions = windows_at(session, query.bridge_id, [versions[i][0] for i in missing])
+        stored, stored_versions = windows_at(session, bridge_id, [versions[i][0] for i in missing])
         if [version for _, version in stored_versions] == [stamps[i][0] for i in missing]:
             made = window_views(stored, query.threshold)
             WINDOW_VIEWS.put_many((keys[i], stamps[i], view) for i, view in zip(missing, made, strict=True))
@@ -367,15 +375,11 @@ def _cached_window_views(
 
 def _read_page_whole(session: Session, query: _PageQuery) -> tuple[list[WindowView], datetime | None]:
     """The page in one statement, its views kept for the next reads."""
-    limit = query.limit
-    stored, versions = versioned_windows_between(
-        session, query.bridge_id, query.start, query.end, limit + 1, from_start=query.from_start
-    )
-    next_start = stored.window_start[limit] if stored.n_windows > limit else None
-    made = window_views(stored.first(limit), query.threshold)
+    stored, versions = versioned_windows_between(session, query.rows)
+    made, next_start = _page_of(stored, query)
     WINDOW_VIEWS.put_many(
-        ((query.bridge_id, start_us), (version, query.threshold), view)
-        for (start_us, version), view in zip(versions[:limit], made, strict=True)
+        ((query.rows.bridge_id, start_us), (version, query.threshold), view)
+        for (start_us, version), view in zip(versions[: query.limit], made, strict=True)
     )
     return made, next_start
 

@@ -31,8 +31,8 @@ WindowKey = tuple[int, int]
 #: score threshold. A kept view stands only for the same stamp.
 ViewStamp = tuple[WindowVersion, float | None]
 
-#: Windows kept per process: 55 bridge-years of daily windows, about 30 MB (a view and its
-#: entry take about 1.5 KB).
+#: Windows kept per process: 55 bridge-years of daily windows, about 43 MB (a kept view takes
+#: about 2.1 KB: `bench/bench_damage_index.py` prints it).
 DEFAULT_MAX_WINDOWS = 20_000
 
 

@@ -170,7 +170,12 @@ def test_serve_refuses_a_public_address_while_no_key_exists(monkeypatch, capsys,
     monkeypatch.setenv("SHM_DATABASE_URL", sqlite_url)
     get_settings.cache_clear()
     served: list[str] = []
-    monkeypatch.setattr("uvicorn.run", lambda app, host, **kw: served.append(host))
+
+    def serve(server, sockets=None) -> None:  # type: ignore[no-untyped-def]
+        served.append(server.config.host)
+        server.started = True
+
+    monkeypatch.setattr("uvicorn.Server.run", serve)
     try:
         assert cli.main(["serve", "--host", "0.0.0.0", "--no-worker"]) == 2
         assert "no API key exists" in capsys.readouterr().err and served == []
@@ -179,6 +184,29 @@ def test_serve_refuses_a_public_address_while_no_key_exists(monkeypatch, capsys,
         assert cli.main(["keys", "create", "--role", "admin", "--name", "ops"]) == 0
         assert cli.main(["serve", "--host", "0.0.0.0", "--no-worker"]) == 0
         assert served == ["127.0.0.1", "0.0.0.0", "0.0.0.0"]
+    finally:
+        get_settings.cache_clear()
+
+
+def test_serve_exits_non_zero_when_the_server_cannot_start(monkeypatch, capsys, sqlite_url) -> None:
+    """As ``uvicorn.run`` does: 3 when the server did not start; 2 when ``--reuse-port`` cannot
+    bind (here the port is held by a socket without SO_REUSEPORT)."""
+    import socket
+
+    from app import cli
+    from app.config import get_settings
+
+    monkeypatch.setenv("SHM_DATABASE_URL", sqlite_url)
+    get_settings.cache_clear()
+    monkeypatch.setattr("uvicorn.Server.run", lambda server, sockets=None: None)  # never started
+    try:
+        assert cli.main(["serve", "--no-worker"]) == cli.STARTUP_FAILURE_EXIT_CODE == 3
+        with socket.socket() as held:
+            held.bind(("127.0.0.1", 0))
+            held.listen()
+            port = str(held.getsockname()[1])
+            assert cli.main(["serve", "--no-worker", "--reuse-port", "--port", port]) == 2
+        assert "with SO_REUSEPORT" in capsys.readouterr().err
     finally:
         get_settings.cache_clear()
 

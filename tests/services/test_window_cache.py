@@ -15,7 +15,7 @@ from sqlalchemy.orm import Session
 
 from app.db.engine import build_engine, session_factory, unit_of_work
 from app.db.models import DamageWindow
-from app.db.repositories.windows import windows_between
+from app.db.repositories.windows import WindowRange, windows_between
 from app.services import views
 from app.services.window_cache import WindowViewCache
 from tests.factories import make_bridge
@@ -166,7 +166,7 @@ def test_the_threshold_is_part_of_a_views_key(pg_factory) -> None:  # type: igno
         bridge_id = _load(session)
     with factory() as session:
         for threshold in (None, 3.5, 4.0, None):
-            query = views._PageQuery(bridge_id, None, None, False, 100, threshold)
+            query = views._PageQuery(WindowRange(bridge_id, None, None, 101), threshold)
             made = views._cached_window_views(session, query)
             assert made is not None
             assert {w["damage_score_threshold"] for w in made[0]} == {threshold}

@@ -709,6 +709,18 @@ def _stored_windows(rows: Sequence[Sequence[Any]]) -> StoredWindows:
     return StoredWindows._make(columns)
 
 
+@dataclass(frozen=True)
+class WindowRange:
+    """A bridge's windows overlapping [start, end) by start (with ``from_start``, those starting
+    at or after ``start``), oldest first, at most ``limit`` of them: what one page reads."""
+
+    bridge_id: int
+    start: datetime | None
+    end: datetime | None
+    limit: int
+    from_start: bool = False
+
+
 def windows_between(
     session: Session,
     bridge_id: int,
@@ -725,21 +737,16 @@ def windows_between(
     On PostgreSQL the rows come in the binary protocol straight from the driver: SQLAlchemy's
     per-value result processing and the text protocol's parsing were half of what was left.
     """
-    return _stored_windows(_page_rows(session, _windows_statement, bridge_id, start, end, limit, from_start))
+    rows = WindowRange(bridge_id, start, end, limit, from_start)
+    return _stored_windows(_range_rows(session, _windows_statement, rows))
 
 
-def _page_rows(
-    session: Session,
-    statement_for: Callable[[bool, bool, bool], Select[Any]],
-    bridge_id: int,
-    start: datetime | None,
-    end: datetime | None,
-    limit: int,
-    from_start: bool,
+def _range_rows(
+    session: Session, statement_for: Callable[[bool, bool, bool], Select[Any]], rows: WindowRange
 ) -> Sequence[Sequence[Any]]:
-    """The rows of a page of windows: `statement_for`'s statement for the bounds given, run."""
-    stmt = statement_for(start is not None, from_start, end is not None)
-    params = {"bridge_id": bridge_id, "start": start, "end": end, "limit": limit}
+    """`statement_for`'s statement for the range's bounds, run for the range."""
+    stmt = statement_for(rows.start is not None, rows.from_start, rows.end is not None)
+    params = {"bridge_id": rows.bridge_id, "start": rows.start, "end": rows.end, "limit": rows.limit}
     if is_postgresql(session):
         return fetch_tuples_binary(session, stmt, params)
     return session.execute(stmt, params).all()
@@ -766,26 +773,17 @@ def _windows_statement(has_start: bool, from_start: bool, has_end: bool) -> Sele
 WindowVersion = tuple[int, int]
 
 
-def window_versions(
-    session: Session,
-    bridge_id: int,
-    start: datetime | None,
-    end: datetime | None,
-    limit: int,
-    *,
-    from_start: bool = False,
-) -> list[tuple[datetime, int, WindowVersion]] | None:
-    """(start, start as microseconds since the epoch, version) of the windows `windows_between`
-    would return, in its order; None on SQLite, which has no row versions.
+def window_versions(session: Session, rows: WindowRange) -> list[tuple[datetime, int, WindowVersion]] | None:
+    """(start, start as microseconds since the epoch, version) of the range's windows, oldest
+    first; None on SQLite, which has no row versions.
 
     A few integers a window: what a reader needs to tell whether a view it made of a window
-    earlier still stands, without fetching the window (integers, since hashing a datetime
-    costs a microsecond, a year's page of them as much as the rest of the lookup).
+    earlier still stands, without fetching the window (integers, not datetimes, as keys: a
+    datetime is hashed anew for every new object, 365 of them a page).
     """
     if not is_postgresql(session):
         return None
-    rows = _page_rows(session, _versions_statement, bridge_id, start, end, limit, from_start)
-    return [(row[0], row[1], (row[2], row[3])) for row in rows]
+    return [(row[0], row[1], (row[2], row[3])) for row in _range_rows(session, _versions_statement, rows)]
 
 
 def windows_at(
@@ -802,17 +800,11 @@ def windows_at(
 
 
 def versioned_windows_between(
-    session: Session,
-    bridge_id: int,
-    start: datetime | None,
-    end: datetime | None,
-    limit: int,
-    *,
-    from_start: bool = False,
+    session: Session, rows: WindowRange
 ) -> tuple[StoredWindows, list[tuple[int, WindowVersion]]]:
-    """`windows_between` (PostgreSQL) with each window's (start in microseconds since the
-    epoch, version): one statement, one state."""
-    return _with_versions(_page_rows(session, _versioned_statement, bridge_id, start, end, limit, from_start))
+    """The range's windows (PostgreSQL) with each one's (start in microseconds since the epoch,
+    version): one statement, one state of the bridge."""
+    return _with_versions(_range_rows(session, _versioned_statement, rows))
 
 
 def _with_versions(
@@ -868,6 +860,7 @@ __all__ = [
     "StoredWindows",
     "WindowDi",
     "WindowF1Sums",
+    "WindowRange",
     "WindowVersion",
     "accumulator_array_chunks",
     "accumulator_arrays",
