@@ -16,6 +16,7 @@ Run: .venv/bin/python bench/bench_damage_index.py [--sqlite]
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import socket
 import statistics
@@ -23,6 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import tracemalloc
 from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
@@ -42,6 +44,7 @@ from sqlalchemy import insert, text
 from app.db.engine import build_engine, session_factory, unit_of_work
 from app.db.migrate import upgrade_to_head
 from app.db.models import Baseline, Bridge, DamageWindow, WindowAccumulator
+from app.services import views
 from app.services.baselines import activate_baseline
 from app.services.damage_index import refresh_windows
 from tests.factories import add_active_baseline, make_bridge
@@ -154,7 +157,11 @@ def rewriter(engine, bridge_id: int, every_window: bool) -> Callable[[int], None
     as an activation does, every window's; committed, so each read sees new row versions."""
 
     def rewrite(i: int) -> None:
-        which = "" if every_window else "AND window_start = (SELECT max(window_start) FROM damage_windows)"
+        which = (
+            ""
+            if every_window
+            else "AND window_start = (SELECT max(window_start) FROM damage_windows WHERE bridge_id = :b)"
+        )
         with engine.begin() as connection:
             connection.execute(
                 text(f"UPDATE damage_windows SET n_passages = n_passages + 1 WHERE bridge_id = :b {which}"),
@@ -162,6 +169,23 @@ def rewriter(engine, bridge_id: int, every_window: bool) -> Callable[[int], None
             )
 
     return rewrite
+
+
+def view_cache_bytes_per_window(factory, bridge_id: int) -> tuple[int, float]:  # type: ignore[no-untyped-def]
+    """(views kept, bytes a kept view holds) after one page of the year read into an empty
+    window cache in this process (tracemalloc: what stays allocated once the page is gone)."""
+    views.WINDOW_VIEWS.clear()
+    gc.collect()
+    tracemalloc.start()
+    before = tracemalloc.get_traced_memory()[0]
+    with factory() as session:
+        page = views.damage_index_page(session, bridge_id, None, None, None, N_WINDOWS)
+        del page
+    gc.collect()
+    kept = tracemalloc.get_traced_memory()[0] - before
+    tracemalloc.stop()
+    n_kept = len(views.WINDOW_VIEWS)
+    return n_kept, kept / n_kept if n_kept else 0.0
 
 
 def backend_cpu_s(pid: int | None) -> float:
@@ -258,6 +282,7 @@ def main() -> None:
             one_new = timed_gets(client, path, args.requests, rewriter(engine, bridge_id, every_window=False))
             all_new = timed_gets(client, path, args.requests, rewriter(engine, bridge_id, every_window=True))
         walls, cpus, machine = activation_ms(factory, bridge_id, args.activations)
+        n_kept, view_bytes = view_cache_bytes_per_window(factory, bridge_id)
         backend = "SQLite" if args.sqlite else "PostgreSQL"
         print(
             f"\n{N_WINDOWS} windows, {N_WINDOWS * 15 * N_BINS} accumulator rows, {backend}, "
@@ -276,6 +301,12 @@ def main() -> None:
             p95 = float(np.percentile(values, 95))
             print(f"{label:<62} {statistics.median(values):>10.1f} {p95:>8.1f}")
         print(f"{'GET damage-index, CPU per request (server process + backends)':<62} {get_cpu_ms:>10.1f}")
+        if n_kept:
+            bound = views.WINDOW_VIEWS.max_windows
+            print(
+                f"window view cache: {view_bytes:,.0f} bytes a window kept ({n_kept} kept), "
+                f"{view_bytes * bound / 1e6:.0f} MB at its bound of {bound:,} windows"
+            )
         print(
             f"targets: damage-index median under {TARGET_MS:.0f} ms; activation under "
             f"{TARGET_ACTIVATION_MS:.0f} ms"

@@ -44,11 +44,13 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import uuid
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -200,6 +202,21 @@ class Server:
         ).stdout
         return len(listing.splitlines())
 
+    def connections_per_process(self) -> list[int]:
+        """Established connections each server process holds now, largest first (``ss``)."""
+        listing = subprocess.run(
+            ["ss", "-tnpH", "state", "established", f"sport = :{self.port}"],
+            capture_output=True,
+            text=True,
+            check=False,
+        ).stdout
+        owners = [
+            int(field.split("=", 1)[1])
+            for field in listing.replace(",", " ").split()
+            if field.startswith("pid=")
+        ]
+        return sorted((owners.count(process.pid) for process in self.processes), reverse=True)
+
     def cpu_s(self) -> float:
         """User + system CPU time so far of the server processes and their children (uvicorn's
         ``--workers`` processes), s (Linux /proc)."""
@@ -325,7 +342,7 @@ def run_http(
     tree: Path = ROOT,
     settings_env: dict[str, str] | None = None,
     reuse_port: int = 0,
-) -> dict[str, float]:
+) -> dict[str, Any]:
     server = Server(database_url, uvicorn_options, tree, settings_env, reuse_port)
     try:
         bridge = httpx.post(
@@ -338,9 +355,13 @@ def run_http(
         bodies = build_bodies(n, label, encoding)
         backends_before = database_backends_cpu_s(database_url)
         cpu_before, client_before = server.cpu_s(), time.process_time()
+        spread: list[list[int]] = []  # connections per process, a second into the run
+        sampler = threading.Timer(1.0, lambda: spread.append(server.connections_per_process()))
+        sampler.start()
         wall, latencies, statuses = asyncio.run(
             post_all(server.base_url, path, bodies, concurrency, client_kind)
         )
+        sampler.cancel()
         server_cpu = server.cpu_s() - cpu_before
         client_cpu = time.process_time() - client_before
         database_cpu = sum(
@@ -359,6 +380,7 @@ def run_http(
         "server_cpu_ms": 1e3 * server_cpu / n,
         "client_cpu_ms": 1e3 * client_cpu / n,
         "database_cpu_ms": 1e3 * database_cpu / n,
+        "connections_per_process": spread[0] if spread else [],
     }
 
 
@@ -491,6 +513,27 @@ def floor_cpu_ms(database_url: str, n: int, label: str, encoding: str = "json") 
         engine.dispose()
 
 
+ENCODINGS = ("json", "f32le-base64")
+
+
+def alternating_runs(
+    configurations: dict[str, dict[str, Any]], n: int, concurrency: int, rounds: int
+) -> dict[tuple[str, str], list[dict[str, Any]]]:
+    """`run_http`'s rows for each configuration (its keyword arguments, ``database_url`` among
+    them) and encoding, in `rounds` alternating rounds, so a change of the machine's load falls
+    on every configuration alike; keyed by (label, encoding), in round order."""
+    results: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for round_ in range(rounds):
+        for label, options in configurations.items():
+            for encoding in ENCODINGS:
+                options = dict(options)
+                url = options.pop("database_url")
+                tag = f"{label}-{encoding}-{round_}".replace(" ", "")
+                row = run_http(tag, url, n, concurrency, encoding=encoding, **options)
+                results.setdefault((label, encoding), []).append(row)
+    return results
+
+
 def compare_with_revision(revision: str, n: int, concurrency: int, rounds: int) -> None:
     """Server CPU per passage of this tree against `revision`'s, alternating, on PostgreSQL.
 
@@ -518,21 +561,11 @@ def compare_with_revision(revision: str, n: int, concurrency: int, rounds: int) 
                 cwd=baseline_tree,
                 check=True,
             )
-            trees = {"this tree": (ROOT, databases[0][1]), revision[:10]: (baseline_tree, base_url)}
-            cpu_ms: dict[tuple[str, str], list[float]] = {}
-            for round_ in range(rounds):
-                for label, (tree, url) in trees.items():
-                    for encoding in ("json", "f32le-base64"):
-                        row = run_http(
-                            f"{label}-{encoding}-{round_}".replace(" ", ""),
-                            url,
-                            n,
-                            concurrency,
-                            encoding=encoding,
-                            tree=tree,
-                        )
-                        for what in ("server_cpu_ms", "database_cpu_ms"):
-                            cpu_ms.setdefault((what, label, encoding), []).append(row[what])
+            trees = {
+                "this tree": {"database_url": databases[0][1], "tree": ROOT},
+                revision[:10]: {"database_url": base_url, "tree": baseline_tree},
+            }
+            results = alternating_runs(trees, n, concurrency, rounds)
         finally:
             for name, _url in databases:
                 drop_database(name)
@@ -541,15 +574,15 @@ def compare_with_revision(revision: str, n: int, concurrency: int, rounds: int) 
             )
     for what, title in (("server_cpu_ms", "server"), ("database_cpu_ms", "PostgreSQL backends'")):
         print(f"{title} CPU ms per passage, {rounds} alternating rounds of {n} passages (median, all runs):")
-        for encoding in ("json", "f32le-base64"):
+        for encoding in ENCODINGS:
             for label in trees:
-                values = cpu_ms[(what, label, encoding)]
+                values = [row[what] for row in results[(label, encoding)]]
                 print(
                     f"  {label:<12}{encoding:<14}{statistics.median(values):>8.2f}   "
                     f"{' '.join(f'{v:.2f}' for v in values)}"
                 )
-        for encoding in ("json", "f32le-base64"):
-            new, old = (statistics.median(cpu_ms[(what, label, encoding)]) for label in trees)
+        for encoding in ENCODINGS:
+            new, old = (statistics.median(row[what] for row in results[(label, encoding)]) for label in trees)
             print(f"  {encoding}: this tree / {revision[:10]} {new / old:.2f}x")
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
@@ -559,29 +592,24 @@ def compare_event_loop(n: int, api_processes: int, concurrency: int, rounds: int
     default) against ``SHM_INGEST_ON_EVENT_LOOP_MAX_SAMPLES=0`` (a worker thread), alternating,
     both encodings, `api_processes` API processes, on PostgreSQL."""
     name, url = create_database("shm_bench_ingest")
-    settings = {"event loop": {}, "worker thread": {"SHM_INGEST_ON_EVENT_LOOP_MAX_SAMPLES": "0"}}
-    results: dict[tuple[str, str], list[dict[str, float]]] = {}
+    reuse_port = api_processes if api_processes > 1 else 0
+    settings = {
+        "event loop": {"database_url": url, "reuse_port": reuse_port},
+        "worker thread": {
+            "database_url": url,
+            "reuse_port": reuse_port,
+            "settings_env": {"SHM_INGEST_ON_EVENT_LOOP_MAX_SAMPLES": "0"},
+        },
+    }
     try:
-        for round_ in range(rounds):
-            for label, env in settings.items():
-                for encoding in ("json", "f32le-base64"):
-                    row = run_http(
-                        f"{label}-{encoding}-{round_}".replace(" ", ""),
-                        url,
-                        n,
-                        concurrency,
-                        encoding=encoding,
-                        settings_env=env,
-                        reuse_port=api_processes if api_processes > 1 else 0,
-                    )
-                    results.setdefault((label, encoding), []).append(row)
+        results = alternating_runs(settings, n, concurrency, rounds)
     finally:
         drop_database(name)
     print(
         f"{api_processes} API process(es), {concurrency} connections, {rounds} alternating rounds of "
         f"{n} passages (median, then all runs)"
     )
-    for encoding in ("json", "f32le-base64"):
+    for encoding in ENCODINGS:
         for label in settings:
             runs = results[(label, encoding)]
             for what, unit in (("per_s", "passages/s"), ("server_cpu_ms", "server CPU ms/passage")):
@@ -656,7 +684,7 @@ def main() -> None:
         f"pybase64 (validate) {ours_us:.1f} us"
     )
 
-    rows: list[tuple[str, dict[str, float]]] = []
+    rows: list[tuple[str, dict[str, Any]]] = []
     floors: dict[str, Floor] = {}
     database = postgres_database()
     if database is not None:
@@ -714,6 +742,9 @@ def main() -> None:
             f"{row['server_cpu_ms']:>24.2f}{row['client_cpu_ms']:>24.2f}"
             f"{'' if label.startswith('SQLite') else format(row['database_cpu_ms'], '.2f'):>28}"
         )
+    for label, row in rows:
+        if len(row["connections_per_process"]) > 1:
+            print(f"{label}: connections per process a second in {row['connections_per_process']}")
     print(f"{'target':<40}{TARGET_PER_S:>12.1f}")
     print(f"{'target, f32le-b64':<40}{TARGET_COMPACT_PER_S:>12.1f}{'':>30}{'<= half of JSON':>24}")
     by_label = dict(rows)
