@@ -61,6 +61,7 @@ True
 
 from __future__ import annotations
 
+import math
 import struct
 import threading
 from dataclasses import dataclass
@@ -94,6 +95,8 @@ DEFAULT_STEP_MICROSTRAIN = 2.0**-7
 ZSTD_LEVEL = 3
 # |x| / step must stay under this: q and its deltas stay exact in float64 and int64.
 MAX_QUANTISED = 2.0**52
+# Under this, float32 traces with a power-of-two step are quantised in 32 bits (`_zigzag_deltas_32`).
+_MAX_QUANTISED_32 = 2.0**30
 
 _HEADER = struct.Struct("<BII")  # width in bytes, n_sensors, n_samples
 _WIDTHS = (1, 2, 4, 8)
@@ -186,7 +189,9 @@ def encode_traces(
     x = np.asarray(strain_microstrain)
     if x.ndim != 2:
         raise ValueError(f"traces must be 2-D (n_sensors, n_samples), got shape {x.shape}")
-    if not np.isfinite(x).all():
+    # max and min propagate a NaN, and an infinity is its own extreme: two reductions, no temporary.
+    lowest, highest = (float(x.min()), float(x.max())) if x.size else (0.0, 0.0)
+    if not (np.isfinite(lowest) and np.isfinite(highest)):
         raise ValueError("traces must be finite")
     if encoding == F32LE:
         return EncodedTraces(F32LE, None, np.ascontiguousarray(x, dtype="<f4").tobytes())
@@ -195,20 +200,55 @@ def encode_traces(
     step = float(step_microstrain)
     if not (np.isfinite(step) and step > 0):
         raise ValueError(f"step_microstrain must be positive and finite, got {step_microstrain!r}")
-    scaled = x.astype(np.float64) / step
-    if scaled.size and np.abs(scaled).max() >= MAX_QUANTISED:
+    largest_quantised = max(-lowest, highest) / step
+    if largest_quantised >= MAX_QUANTISED:
         raise ValueError(f"|strain| / step must stay under 2**52 (step {step} microstrain)")
-    q = np.rint(scaled).astype(np.int64)
+    if x.dtype == np.float32 and _float32_scale_is_exact(step) and largest_quantised < _MAX_QUANTISED_32:
+        zigzag = _zigzag_deltas_32(x, step)
+    else:
+        zigzag = _zigzag_deltas_64(x, step)
+    largest = int(zigzag.max()) if zigzag.size else 0
+    width = next(w for w in _WIDTHS if largest < 1 << (8 * w))
+    # Header and byte planes written into one buffer: the planes' transposed copy is the only one.
+    buffer = np.empty(_HEADER.size + zigzag.size * width, dtype=np.uint8)
+    _HEADER.pack_into(buffer, 0, width, x.shape[0], x.shape[1])
+    planes = buffer[_HEADER.size :].reshape(width, zigzag.size)
+    planes[...] = zigzag.astype(f"<u{width}").view(np.uint8).reshape(-1, width).T
+    return EncodedTraces(Q_DELTA_ZSTD_V1, step, _compressor(zstd_level).compress(buffer))
+
+
+def _float32_scale_is_exact(step: float) -> bool:
+    """Whether ``1 / step`` is a power of two that float32 holds as a normal number."""
+    return math.frexp(step)[0] == 0.5 and 2.0**-126 <= 1.0 / step <= 2.0**127
+
+
+def _zigzag_deltas_64(x: NDArray, step: float) -> NDArray[np.unsignedinteger]:
+    """Steps 1 to 3 in int64: any float input and step with ``|x| / step < 2**52``."""
+    q = np.rint(x.astype(np.float64) / step).astype(np.int64)
     delta = np.empty_like(q)
     delta[:, :1] = q[:, :1]
     np.subtract(q[:, 1:], q[:, :-1], out=delta[:, 1:])
-    zigzag = ((delta << 1) ^ (delta >> 63)).view(np.uint64)
-    largest = int(zigzag.max()) if zigzag.size else 0
-    width = next(w for w in _WIDTHS if largest < 1 << (8 * w))
-    planes = zigzag.astype(f"<u{width}").view(np.uint8).reshape(-1, width).T
-    header = _HEADER.pack(width, x.shape[0], x.shape[1])
-    data = _compressor(zstd_level).compress(header + np.ascontiguousarray(planes).tobytes())
-    return EncodedTraces(Q_DELTA_ZSTD_V1, step, data)
+    return ((delta << 1) ^ (delta >> 63)).view(np.uint64)
+
+
+def _zigzag_deltas_32(x: NDArray[np.float32], step: float) -> NDArray[np.unsignedinteger]:
+    """Steps 1 to 3 in 32 bits, for float32 traces and a power-of-two step: the same integers as
+    `_zigzag_deltas_64` (the encoded bytes are identical) through half the memory.
+
+    Exact: ``x * (1 / step)`` only changes a float32's exponent, so it is ``x / step`` in float64
+    (a float32 has no bits below its last one to lose, and a subnormal result is under 1/2,
+    rounding to 0 either way); `rint` of the same number is the same integer. ``|q| < 2**30``
+    keeps every delta inside int32 and its zigzag inside uint32.
+    """
+    scaled = x * np.float32(1.0 / step)
+    np.rint(scaled, out=scaled)
+    q = scaled.astype(np.int32)
+    delta = np.empty_like(q)
+    delta[:, :1] = q[:, :1]
+    np.subtract(q[:, 1:], q[:, :-1], out=delta[:, 1:])
+    zigzag = delta << 1
+    zigzag ^= delta >> 31
+    return zigzag.view(np.uint32)
 
 
 def _join_planes(planes: NDArray[np.uint8]) -> NDArray[np.unsignedinteger]:

@@ -110,6 +110,33 @@ def test_error_is_at_most_half_a_step(x: np.ndarray) -> None:
     assert np.all(np.abs(decoded - x.astype(np.float64)) <= STEP / 2)
 
 
+@settings(max_examples=300, deadline=None)
+@given(
+    hnp.arrays(
+        np.float32,
+        hnp.array_shapes(min_dims=2, max_dims=2, min_side=1, max_side=40),
+        # Exact half steps (where rounding to even decides) and the ends of the schema's range.
+        elements=st.floats(-1e6, 1e6, width=32) | st.sampled_from([0.5 * STEP, -1.5 * STEP, 2.0**-21, -1e6]),
+    ),
+    st.sampled_from([STEP, 2.0**-10, 1.0, 4.0, 2.0**-20]),
+)
+def test_float32_traces_encode_to_the_same_bytes_as_their_float64_values(x: np.ndarray, step: float) -> None:
+    # float32 input with a power-of-two step takes the 32-bit quantiser; the same values as
+    # float64 take the 64-bit one. One byte format: the two must agree byte for byte.
+    narrow = encode_traces(x, step_microstrain=step)
+    wide = encode_traces(x.astype(np.float64), step_microstrain=step)
+    assert narrow == wide
+
+
+def test_float32_traces_beyond_the_32_bit_range_take_the_64_bit_quantiser() -> None:
+    # |x| / step of 2**31: the 32-bit path would overflow int32; the encoder must not take it.
+    x = np.array([[2.0**31 * 2.0**-20, -(2.0**31) * 2.0**-20, 0.0]], dtype=np.float32)
+    encoded = encode_traces(x, step_microstrain=2.0**-20)
+    assert encoded == encode_traces(x.astype(np.float64), step_microstrain=2.0**-20)
+    decoded = decode_traces(encoded.data, encoded.encoding, encoded.step_microstrain, 1, 3)
+    np.testing.assert_array_equal(decoded, x.astype(np.float64))
+
+
 @settings(max_examples=100, deadline=None)
 @given(
     hnp.arrays(
