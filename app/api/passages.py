@@ -49,7 +49,7 @@ from app.api.schemas.passages import (
 )
 from app.api.urls import passage_url
 from app.config import Settings
-from app.db.engine import unit_of_work
+from app.db.engine import engine_of, unit_of_work
 from app.errors import InvalidInput, NotFound, ProblemError, field_error
 from app.services import ingestion, passages
 from app.services.ingestion import IngestOutcome, SensorCodeCache
@@ -152,8 +152,11 @@ def _ingest_and_commit(
     factory: sessionmaker[Session], bridge_id: int, body: object, settings: Settings, cache: SensorCodeCache
 ) -> tuple[IngestOutcome, PassageRead]:
     # Validation, the inserts and one transaction, committed before this returns, so before
-    # the response is sent.
+    # the response is sent: without a session in the common case, else in a unit of work.
     passage = _validated_passage(body, settings)
+    outcome = ingestion.ingest_new_passage(engine_of(factory), bridge_id, passage, settings, cache)
+    if outcome is not None:
+        return outcome, passage_read(passages.new_passage_view(outcome.passage))
     with unit_of_work(factory) as session:
         outcome = ingestion.ingest_passage(session, bridge_id, passage, settings, cache)
         view = passages.views_of(session, [outcome.passage], [outcome.created])[0]

@@ -7,7 +7,7 @@ import weakref
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import orjson
 from sqlalchemy import Engine, create_engine, event
@@ -113,6 +113,11 @@ def json_text(value: object) -> str:
 
 def session_factory(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(bind=engine, expire_on_commit=False, autoflush=False)
+
+
+def engine_of(factory: sessionmaker[Session]) -> Engine:
+    """The engine a `session_factory` binds its sessions to."""
+    return cast(Engine, factory.kw["bind"])
 
 
 #: Per session factory, its engine with the read-only option (`read_only_session`): made once, as

@@ -211,10 +211,10 @@ def encode_traces(
     width = next(w for w in _WIDTHS if largest < 1 << (8 * w))
     # Header and byte planes written into one buffer: the planes' transposed copy is the only one.
     buffer = np.empty(_HEADER.size + zigzag.size * width, dtype=np.uint8)
-    _HEADER.pack_into(buffer, 0, width, x.shape[0], x.shape[1])
+    _HEADER.pack_into(buffer.data, 0, width, x.shape[0], x.shape[1])
     planes = buffer[_HEADER.size :].reshape(width, zigzag.size)
     planes[...] = zigzag.astype(f"<u{width}").view(np.uint8).reshape(-1, width).T
-    return EncodedTraces(Q_DELTA_ZSTD_V1, step, _compressor(zstd_level).compress(buffer))
+    return EncodedTraces(Q_DELTA_ZSTD_V1, step, _compressor(zstd_level).compress(buffer.data))
 
 
 def _float32_scale_is_exact(step: float) -> bool:

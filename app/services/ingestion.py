@@ -23,8 +23,10 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime
+from typing import Any
 
 import numpy as np
+from sqlalchemy.engine import Engine
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -131,18 +133,7 @@ def store_passage(
 ) -> IngestOutcome:
     """Insert a new passage (status queued) or answer for the one already stored under its id."""
     body = prepared.body
-    values = {
-        **vendor_scalars(body),
-        "bridge_id": bridge_id,
-        "vendor_passage_id": body.passage_id,
-        "body_sha256": prepared.body_sha256,
-        "measured_at": body.measured_at,
-        "received_at": now,
-        "n_samples": prepared.n_samples,
-        "missing_sensors": list(prepared.missing_sensors),
-        "status": "queued",
-        "attempts": 0,
-    }
+    values = _passage_values(bridge_id, prepared, now)
     try:
         new_id = repo.insert_passage_if_new(session, values, prepared.sensor_codes, prepared.traces_f32)
     except IntegrityError as exc:
@@ -155,6 +146,23 @@ def store_passage(
     if existing is None:  # pragma: no cover - the conflicting row vanished (bridge deleted)
         raise Conflict(f"Passage {body.passage_id!r} changed concurrently; retry.")
     return _replay(existing, prepared)
+
+
+def _passage_values(bridge_id: int, prepared: PreparedPassage, now: datetime) -> dict[str, Any]:
+    """The columns of a new passage row (without ``id``): queued, no attempt yet."""
+    body = prepared.body
+    return {
+        **vendor_scalars(body),
+        "bridge_id": bridge_id,
+        "vendor_passage_id": body.passage_id,
+        "body_sha256": prepared.body_sha256,
+        "measured_at": body.measured_at,
+        "received_at": now,
+        "n_samples": prepared.n_samples,
+        "missing_sensors": list(prepared.missing_sensors),
+        "status": "queued",
+        "attempts": 0,
+    }
 
 
 def _replay(existing: Passage, prepared: PreparedPassage) -> IngestOutcome:
@@ -228,6 +236,15 @@ class SensorCodeCache:
             self._codes[bridge_id] = codes
         return codes
 
+    def cached(self, bridge_id: int) -> tuple[tuple[str, ...], float | None, float | None] | None:
+        """(codes, f1_hz, prefilter_cutoff_hz) when all are held and the f1 is fresh; else None
+        (`get` and `analysis_settings` then read them)."""
+        codes = self._codes.get(bridge_id)
+        settings = self._f1.get(bridge_id)
+        if codes is None or settings is None or time.monotonic() - settings[1] > self.f1_ttl_s:
+            return None
+        return (codes, *settings[0])
+
     def f1_hz(self, session: Session, bridge_id: int) -> float | None:
         return self.analysis_settings(session, bridge_id)[0]
 
@@ -271,6 +288,36 @@ def ingest_passage(
         if cache is not None:
             cache.forget(bridge_id)
         raise
+
+
+def ingest_new_passage(
+    engine: Engine, bridge_id: int, body: PassageInput, settings: Settings, cache: SensorCodeCache
+) -> IngestOutcome | None:
+    """`ingest_passage` for its common case, without a session: a bridge whose sensors and
+    analysis settings are cached, and a vendor id not stored yet, on PostgreSQL.
+
+    The passage is checked as `ingest_passage` checks it (`InvalidInput`) and stored in one
+    autocommit statement, committed when this returns. None, with nothing stored, when the
+    general path must answer: another database, a bridge not cached (or its f1 due for a
+    re-read), or a vendor id already stored (a retry or a conflict, which take reads).
+    """
+    known = cache.cached(bridge_id)
+    if known is None or not repo.can_insert_without_session(engine):
+        return None
+    codes, f1_hz, cutoff_hz = known
+    now = utc_now()
+    prepared = prepare_passage(body, codes, settings.max_samples_per_trace, now, f1_hz, cutoff_hz)
+    values = _passage_values(bridge_id, prepared, now)
+    try:
+        new_id = repo.insert_new_passage_autocommit(
+            engine, values, prepared.sensor_codes, prepared.traces_f32
+        )
+    except IntegrityError as exc:  # the vendor id cannot collide: only the bridge's foreign key
+        cache.forget(bridge_id)
+        raise BridgeGone(f"No bridge with id {bridge_id}.") from exc
+    if new_id is None:
+        return None
+    return IngestOutcome(passage=Passage(id=new_id, **values), created=True)
 
 
 def check_batch_size(n_items: int, max_batch_items: int) -> None:

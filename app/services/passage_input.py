@@ -101,7 +101,7 @@ def canonical_digest(body: PassageInput, sensor_codes: Sequence[str], strain_f64
         "n_samples": int(strain_f64.shape[1]),
     }
     digest = hashlib.sha256(orjson.dumps(scalars, option=orjson.OPT_SORT_KEYS))
-    digest.update(np.ascontiguousarray(strain_f64, dtype="<f8").tobytes())
+    digest.update(np.ascontiguousarray(strain_f64, dtype="<f8").data)  # hashed in place, not copied
     return digest.hexdigest()
 
 

@@ -26,6 +26,11 @@ class PassageView:
         return self.passage.id
 
 
+def new_passage_view(passage: Passage) -> PassageView:
+    """The view of a passage just stored: no DAF yet."""
+    return PassageView(passage, None)
+
+
 def _with_dafs(session: Session, passages: Sequence[Passage]) -> list[PassageView]:
     dafs = repo.dafs_by_passage(session, [p.id for p in passages if p.status == "processed"])
     return [PassageView(p, (dafs.get(p.id) or {}) if p.status == "processed" else None) for p in passages]

@@ -239,3 +239,96 @@ def _in_event_loop_thread() -> bool:
     except RuntimeError:
         return False
     return True
+
+
+def _stored_rows(database_url: str, passage_id: int) -> tuple[dict, dict]:
+    """The passage row and its trace row as column dicts, without what differs by design."""
+    from sqlalchemy import text
+
+    engine = create_engine(database_url)
+    try:
+        with engine.connect() as connection:
+            passage = connection.execute(text("SELECT * FROM passages WHERE id = :id"), {"id": passage_id})
+            trace = connection.execute(
+                text("SELECT * FROM passage_traces WHERE passage_id = :id"), {"id": passage_id}
+            )
+            passage_row, trace_row = dict(passage.one()._mapping), dict(trace.one()._mapping)
+    finally:
+        engine.dispose()
+    for differs in ("id", "bridge_id", "received_at", "passage_id"):
+        passage_row.pop(differs, None)
+        trace_row.pop(differs, None)
+    return passage_row, trace_row
+
+
+def test_a_new_passage_is_stored_without_a_session_as_a_session_stores_it(
+    client: TestClient, database_url: str, monkeypatch
+) -> None:  # type: ignore[no-untyped-def]
+    """On PostgreSQL, a new passage of a cached bridge takes one autocommit statement without a
+    session; its rows and its answer are those of the session path, which SQLite, a first
+    passage (the bridge not cached yet) and a retry take."""
+    from app.db.repositories import passages as passages_repo
+    from app.services import ingestion
+
+    outcomes: list[bool] = []
+    real_ingest_new = ingestion.ingest_new_passage
+
+    def recorded(*args, **kwargs):  # type: ignore[no-untyped-def]
+        outcome = real_ingest_new(*args, **kwargs)
+        outcomes.append(outcome is not None)
+        return outcome
+
+    monkeypatch.setattr(ingestion, "ingest_new_passage", recorded)
+    fast, slow = (client.post("/v1/bridges", json=bridge_body(name)).json() for name in ("fast", "slow"))
+    body = passage_body("same", MEASURED_AT, 21.0, decimals=6, noise_microstrain=0.5, seed=5)
+    warm_up = passage_body("warm-up", MEASURED_AT, 20.0)
+    assert post(client, fast, warm_up).status_code == 202  # caches the bridge's sensors
+    fast_answer = post(client, fast, body)
+    retry = post(client, fast, body)
+    with monkeypatch.context() as without_fast_path:
+        without_fast_path.setattr(passages_repo, "can_insert_without_session", lambda engine: False)
+        assert post(client, slow, warm_up).status_code == 202
+        slow_answer = post(client, slow, body)
+
+    on_postgresql = database_url.startswith("postgresql")
+    assert outcomes == [False, on_postgresql, False, False, False]
+    assert (fast_answer.status_code, retry.status_code, slow_answer.status_code) == (202, 200, 202)
+    assert retry.json() == fast_answer.json()
+    fast_read, slow_read = fast_answer.json(), slow_answer.json()
+    for differs in ("id", "bridge_id", "received_at"):
+        fast_read.pop(differs)
+        slow_read.pop(differs)
+    assert fast_read == slow_read
+    assert _stored_rows(database_url, fast_answer.json()["id"]) == _stored_rows(
+        database_url, slow_answer.json()["id"]
+    )
+    assert count_rows(database_url) == (4, 4)
+
+
+def test_a_lost_database_connection_is_503_and_the_next_passage_is_stored(
+    client: TestClient, bridge: dict, database_url: str
+) -> None:
+    """Every pooled connection killed (a database restart): the passage that meets a dead one
+    gets 503 with Retry-After (its outcome indeterminate, so a retry is safe) and the pool starts
+    afresh, so the next passage is stored."""
+    if not database_url.startswith("postgresql"):
+        return  # SQLite has no connection to lose
+    from sqlalchemy import text
+
+    assert post(client, bridge, passage_body("before", MEASURED_AT, 20.0)).status_code == 202
+    engine = create_engine(database_url)
+    with engine.connect() as connection:
+        killed = connection.scalar(
+            text(
+                "SELECT count(pg_terminate_backend(pid)) FROM pg_stat_activity "
+                "WHERE datname = current_database() AND pid <> pg_backend_pid()"
+            )
+        )
+    engine.dispose()
+    assert killed >= 1
+    lost = post(client, bridge, passage_body("lost", MEASURED_AT, 20.0))
+    assert lost.status_code == 503, lost.text
+    assert lost.headers["retry-after"] and lost.json()["status"] == 503
+    assert post(client, bridge, passage_body("after", MEASURED_AT, 20.0)).status_code == 202
+    assert post(client, bridge, passage_body("lost", MEASURED_AT, 20.0)).status_code == 202  # the retry
+    assert count_rows(database_url) == (3, 3)

@@ -119,3 +119,55 @@ def test_traces_are_stored_out_of_line_without_a_second_compression(engine: Engi
             " WHERE attrelid = 'passage_traces'::regclass AND attname = 'strain_encoded'"
         ).scalar_one()
     assert storage == "e"  # EXTERNAL: out of line, as it is
+
+
+def test_without_a_session_it_is_committed_alone_and_the_pool_stays_transactional(engine: Engine) -> None:
+    factory = session_factory(engine)
+    with unit_of_work(factory) as session:
+        bridge_id = make_bridge(session).id
+    new_id = repo.insert_new_passage_autocommit(engine, _values(bridge_id, "s1"), CODES, TRACES)
+    assert new_id is not None and _stored_elsewhere(engine) == (1, 1)
+    assert not _pooled_autocommit(engine)
+    assert repo.insert_new_passage_autocommit(engine, _values(bridge_id, "s1"), CODES, TRACES) is None
+    with unit_of_work(factory) as session:
+        trace = session.get(PassageTrace, new_id)
+        assert trace is not None
+        np.testing.assert_array_equal(
+            repo.decode_trace_row(trace, 3), np.frombuffer(TRACES, dtype="<f4").reshape(2, 3)
+        )
+    with pytest.raises(IntegrityError):  # no such bridge: SQLAlchemy's error, as from a session
+        repo.insert_new_passage_autocommit(engine, _values(2_000_000, "s2"), CODES, TRACES)
+    assert not _pooled_autocommit(engine)
+    assert _stored(engine) == (1, 1)
+    with pytest.raises(ValueError, match="exactly"):
+        repo.insert_new_passage_autocommit(
+            engine, {**_values(bridge_id, "s3"), "lane": None, "x": 1}, CODES, TRACES
+        )
+
+
+def test_without_a_session_a_lost_connection_empties_the_pool(postgres_url: str) -> None:
+    """A restart kills every pooled connection: the statement that meets one raises SQLAlchemy's
+    OperationalError, and the next one gets a live connection, not the next dead one."""
+    from sqlalchemy.exc import OperationalError
+
+    engine = build_engine(postgres_url, pool_size=3)
+    try:
+        with unit_of_work(session_factory(engine)) as session:
+            bridge_id = make_bridge(session).id
+        held = [engine.connect() for _ in range(3)]  # three connections in the pool
+        for connection in held:
+            connection.close()
+        killer = build_engine(postgres_url, pool_size=1)
+        with killer.connect() as connection:
+            killed = connection.exec_driver_sql(
+                "SELECT count(pg_terminate_backend(pid)) FROM pg_stat_activity "
+                "WHERE datname = current_database() AND pid <> pg_backend_pid()"
+            ).scalar_one()
+        killer.dispose()
+        assert killed >= 3
+        with pytest.raises(OperationalError):
+            repo.insert_new_passage_autocommit(engine, _values(bridge_id, "k1"), CODES, TRACES)
+        assert repo.insert_new_passage_autocommit(engine, _values(bridge_id, "k1"), CODES, TRACES) is not None
+        assert _stored(engine) == (1, 1)
+    finally:
+        engine.dispose()

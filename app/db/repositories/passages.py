@@ -17,12 +17,15 @@ from datetime import datetime
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+import psycopg
 from numpy.typing import ArrayLike, NDArray
 from psycopg.pq import TransactionStatus
 from sqlalchemy import Table, bindparam, insert, select
 from sqlalchemy.dialects import postgresql, sqlite
-from sqlalchemy.engine import Connection
+from sqlalchemy.engine import Connection, Engine
+from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session
+from sqlalchemy.pool import PoolProxiedConnection
 
 from app.db import trace_codec
 from app.db.models import Passage, PassageDaf, PassageTrace, Sensor
@@ -162,16 +165,7 @@ def insert_passage_if_new(
     trace = trace_columns(strain)
     connection = session.connection()
     if connection.dialect.name == "postgresql" and set(values) == _PASSAGE_VALUE_NAMES:
-        row = _insert_passage_with_trace_pg_once(
-            connection,
-            {
-                **values,
-                "trace_sensor_codes": list(sensor_codes),
-                "trace_encoding": trace["encoding"],
-                "trace_step_microstrain": trace["step_microstrain"],
-                "trace_encoded": trace["strain_encoded"],
-            },
-        )
+        row = _insert_passage_with_trace_pg_once(connection, _pg_params(values, sensor_codes, trace))
         return None if row is None else int(row)
     statement = _INSERT_PASSAGE[connection.dialect.name]
     passage_id = connection.execute(statement, values).scalar_one_or_none()
@@ -179,6 +173,68 @@ def insert_passage_if_new(
         return None
     connection.execute(_INSERT_TRACE, {"passage_id": passage_id, "sensor_codes": list(sensor_codes), **trace})
     return int(passage_id)
+
+
+def _pg_params(values: dict[str, Any], sensor_codes: Sequence[str], trace: dict[str, Any]) -> dict[str, Any]:
+    return {
+        **values,
+        "trace_sensor_codes": list(sensor_codes),
+        "trace_encoding": trace["encoding"],
+        "trace_step_microstrain": trace["step_microstrain"],
+        "trace_encoded": trace["strain_encoded"],
+    }
+
+
+def can_insert_without_session(engine: Engine) -> bool:
+    """Whether `insert_new_passage_autocommit` works on this engine: PostgreSQL only."""
+    return engine.dialect.name == "postgresql"
+
+
+def insert_new_passage_autocommit(
+    engine: Engine, values: dict[str, Any], sensor_codes: Sequence[str], traces_f32: bytes
+) -> int | None:
+    """`insert_passage_if_new` for a single passage on PostgreSQL, without a session.
+
+    The same statement, with the same bound values, as one autocommit transaction on a pooled
+    connection's driver: nothing but the statement runs, and the session, its transaction and
+    SQLAlchemy's execution context are not built for it. Its commit is done when this returns. Errors come out as SQLAlchemy's
+    (`sqlalchemy.exc.DBAPIError.instance`: an `IntegrityError` for a bridge deleted meanwhile, an
+    `OperationalError` for a lost connection, after which the pool starts afresh), as from a
+    session.
+    """
+    if set(values) != _PASSAGE_VALUE_NAMES:
+        raise ValueError(f"passage values must be exactly {sorted(_PASSAGE_VALUE_NAMES)}")
+    trace = trace_columns(np.frombuffer(traces_f32, dtype="<f4").reshape(len(sensor_codes), -1))
+    compiled = compiled_once(_INSERT_PASSAGE_WITH_TRACE_PG, engine.dialect)
+    bound = bound_params(compiled, _pg_params(values, sensor_codes, trace))
+    pooled = engine.raw_connection()
+    driver = cast(psycopg.Connection[Any], pooled.driver_connection)
+    try:
+        driver.autocommit = True
+        try:
+            row = driver.execute(compiled.string, bound, prepare=True).fetchone()
+        finally:
+            if driver.info.transaction_status == TransactionStatus.IDLE:
+                driver.autocommit = False
+            else:  # a broken connection: it must never go back to the pool in autocommit
+                pooled.invalidate()
+    except psycopg.Error as exc:
+        if isinstance(exc, psycopg.OperationalError):
+            _drop_connections(engine, pooled, driver, exc)
+        raise DBAPIError.instance(compiled.string, bound, exc, psycopg.Error, hide_parameters=True) from exc
+    finally:
+        pooled.close()
+    return None if row is None else int(row[0])
+
+
+def _drop_connections(engine: Engine, pooled: PoolProxiedConnection, driver: Any, exc: psycopg.Error) -> None:
+    """After a lost connection, none of the pool's may serve again: a server restart took them
+    all, as a session's statement would conclude too (it invalidates the whole pool)."""
+    disconnected = engine.dialect.is_disconnect(cast(Any, exc), driver, None)
+    if pooled.is_valid:
+        pooled.invalidate(exc)
+    if disconnected:
+        engine.dispose(close=False)  # a new pool; the old one's connections are dropped unused
 
 
 def _insert_passage_with_trace_pg_once(connection: Connection, params: dict[str, Any]) -> Any:
