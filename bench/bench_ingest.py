@@ -525,11 +525,10 @@ def alternating_runs(
     results: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for round_ in range(rounds):
         for label, options in configurations.items():
+            server_options = {key: value for key, value in options.items() if key != "database_url"}
             for encoding in ENCODINGS:
-                options = dict(options)
-                url = options.pop("database_url")
                 tag = f"{label}-{encoding}-{round_}".replace(" ", "")
-                row = run_http(tag, url, n, concurrency, encoding=encoding, **options)
+                row = run_http(tag, options["database_url"], n, concurrency, encoding=encoding, **server_options)
                 results.setdefault((label, encoding), []).append(row)
     return results
 
