@@ -17,6 +17,9 @@ server, beside:
 * the same server on SQLite (a baseline measured in the same run);
 * the parse step alone, per passage: FastAPI's default body path (``json.loads`` + pydantic on
   Python objects, ``list[float]``) against ours (orjson + strict model + float32 array).
+* the two ratios the targets state, server CPU over the floor (parse + validate + encode +
+  insert in this process, no HTTP) and f32le-base64 over JSON, in rounds that measure both
+  sides of each back to back (`interleaved_ratios`).
 
 With ``--baseline-rev REV`` it prints only the CPU per passage of this tree against REV's (a
 temporary git worktree served by this venv, on a database its own migrations built), both
@@ -470,47 +473,127 @@ def base64_decode_us(repeats: int = 2000) -> tuple[float, float]:
     return timings[0], timings[1]
 
 
-def floor_cpu_ms(database_url: str, n: int, label: str, encoding: str = "json") -> Floor:
+class FloorRunner:
     """The work itself per passage, in this process, without HTTP: the route's own steps
     (value count, parse, validate, encode, insert and commit, on the same database).
 
     The floor the issue states, "parse + validate + encode + insert": the server's CPU per
-    passage over it is what HTTP, the middleware and the thread hop add. Beside it, the CPU of
+    passage over it is what HTTP, the middleware and the event loop add. Beside it, the CPU of
     the one PostgreSQL backend serving it, and the wall time (their sum less the wall time is
     what waiting on the commit costs).
     """
-    settings = Settings(database_url=database_url)
-    engine = build_engine(database_url, pool_size=1)
-    factory = session_factory(engine)
-    try:
-        with unit_of_work(factory) as session:
+
+    def __init__(self, database_url: str, label: str, encoding: str = "json") -> None:
+        self.settings = Settings(database_url=database_url)
+        self.engine = build_engine(database_url, pool_size=1)
+        self.factory = session_factory(self.engine)
+        self.encoding, self.label, self.batches = encoding, label, 0
+        with unit_of_work(self.factory) as session:
             registration = validate_object(BridgeCreate, bridge_body(f"floor {label}"), "A bridge")
-            bridge_id = create_bridge(session, registration, settings)[0].id
-        cache = SensorCodeCache()
-        bodies = build_bodies(n + 10, f"floor-{label}", encoding)
+            self.bridge_id = create_bridge(session, registration, self.settings)[0].id
+        self.cache = SensorCodeCache()
+        for raw in self._bodies(10):  # the sensor cache filled, the statement prepared
+            self._ingest(raw)
+        with self.engine.connect() as connection:  # the pool's one connection: the one ingest uses
+            self.backend_pid = int(connection.scalar(text("SELECT pg_backend_pid()")))
 
-        def ingest(raw: bytes) -> None:
-            check_value_count(raw, settings.max_values_per_passage)
-            _ingest_and_commit(factory, bridge_id, parse_passage_json(raw), settings, cache)
+    def _bodies(self, n: int) -> list[bytes]:
+        self.batches += 1
+        return build_bodies(n, f"floor-{self.label}-{self.batches}", self.encoding)
 
-        for raw in bodies[:10]:
-            ingest(raw)
-        with engine.connect() as connection:  # the pool's one connection: the one ingest uses
-            backend_pid = int(connection.scalar(text("SELECT pg_backend_pid()")))
+    def _ingest(self, raw: bytes) -> None:
+        check_value_count(raw, self.settings.max_values_per_passage)
+        _ingest_and_commit(self.factory, self.bridge_id, parse_passage_json(raw), self.settings, self.cache)
+
+    def measure(self, n: int) -> Floor:
+        bodies = self._bodies(n)
         backend_before, started, wall_started = (
-            _process_cpu_s(backend_pid),
+            _process_cpu_s(self.backend_pid),
             time.process_time(),
             time.perf_counter(),
         )
-        for raw in bodies[10:]:
-            ingest(raw)
+        for raw in bodies:
+            self._ingest(raw)
         return Floor(
             cpu_ms=1e3 * (time.process_time() - started) / n,
-            backend_cpu_ms=1e3 * (_process_cpu_s(backend_pid) - backend_before) / n,
+            backend_cpu_ms=1e3 * (_process_cpu_s(self.backend_pid) - backend_before) / n,
             wall_ms=1e3 * (time.perf_counter() - wall_started) / n,
         )
+
+    def close(self) -> None:
+        self.engine.dispose()
+
+
+def interleaved_ratios(
+    database_url: str, rounds: int, n: int, concurrency: int
+) -> list[dict[tuple[str, str], float]]:
+    """Per round, server CPU per passage over HTTP (one process) and the floor's, each encoding,
+    measured back to back on one server and one floor connection: ms, keyed (what, encoding).
+
+    The two sides of each ratio (server / floor, f32le-base64 / JSON) are taken seconds apart in
+    every round, so a drift of the machine's speed (this one's moves by up to ~1.8x within
+    minutes) falls on both; measured minutes apart, one drift decided the ratio.
+    """
+    server = Server(database_url)
+    floors = {encoding: FloorRunner(database_url, f"ratio-{encoding}", encoding) for encoding in ENCODINGS}
+    try:
+        bridge = httpx.post(
+            server.base_url + "/v1/bridges", json=bridge_body(f"ratios {uuid.uuid4().hex[:6]}")
+        )
+        bridge.raise_for_status()
+        path = f"/v1/bridges/{bridge.json()['id']}/passages"
+        for encoding in ENCODINGS:
+            asyncio.run(
+                post_all(
+                    server.base_url, path, build_bodies(20, f"warm-ratio-{encoding}", encoding), concurrency
+                )
+            )
+        results = []
+        for round_ in range(rounds):
+            row: dict[tuple[str, str], float] = {}
+            for encoding in ENCODINGS:
+                bodies = build_bodies(n, f"ratio-{encoding}-{round_}", encoding)
+                before = server.cpu_s()
+                _wall, _latencies, statuses = asyncio.run(
+                    post_all(server.base_url, path, bodies, concurrency)
+                )
+                row[("server", encoding)] = 1e3 * (server.cpu_s() - before) / n
+                if statuses != {202: n}:
+                    raise RuntimeError(f"ratios, {encoding}: unexpected statuses {statuses}")
+                row[("floor", encoding)] = floors[encoding].measure(n).cpu_ms
+            results.append(row)
+        return results
     finally:
-        engine.dispose()
+        server.stop()
+        for floor in floors.values():
+            floor.close()
+
+
+def print_ratios(results: list[dict[tuple[str, str], float]], n: int, concurrency: int) -> None:
+    def line(label: str, values: list[float], target: str = "") -> None:
+        shown = " ".join(f"{v:.2f}" for v in values)
+        print(f"  {label:<44}{statistics.median(values):>7.2f}   {shown}{target}")
+
+    print(
+        f"server / floor and f32le-base64 / JSON: {len(results)} rounds, each {n} passages of each "
+        f"encoding over HTTP (one process, {concurrency} connections) then {n} in-process (the floor: "
+        "parse + validate + encode + insert), back to back; median, then each round:"
+    )
+    for encoding in ENCODINGS:
+        server = [row[("server", encoding)] for row in results]
+        floor = [row[("floor", encoding)] for row in results]
+        line(f"{encoding}: server CPU ms/passage", server)
+        line(f"{encoding}: floor CPU ms/passage", floor)
+        line(
+            f"{encoding}: server / floor",
+            [a / b for a, b in zip(server, floor, strict=True)],
+            f"   (target <= {TARGET_FLOOR_RATIO}x)",
+        )
+    line(
+        "f32le-base64 / JSON, server CPU per passage",
+        [row[("server", "f32le-base64")] / row[("server", "json")] for row in results],
+        "   (target <= 0.5x)",
+    )
 
 
 ENCODINGS = ("json", "f32le-base64")
@@ -528,7 +611,9 @@ def alternating_runs(
             server_options = {key: value for key, value in options.items() if key != "database_url"}
             for encoding in ENCODINGS:
                 tag = f"{label}-{encoding}-{round_}".replace(" ", "")
-                row = run_http(tag, options["database_url"], n, concurrency, encoding=encoding, **server_options)
+                row = run_http(
+                    tag, options["database_url"], n, concurrency, encoding=encoding, **server_options
+                )
                 results.setdefault((label, encoding), []).append(row)
     return results
 
@@ -658,6 +743,12 @@ def main() -> None:
     parser.add_argument(
         "--rounds", type=int, default=3, help="alternating rounds of --baseline-rev or --event-loop-ab"
     )
+    parser.add_argument(
+        "--ratio-rounds", type=int, default=5, help="rounds of the server / floor and encoding ratios"
+    )
+    parser.add_argument(
+        "--ratio-passages", type=int, default=120, help="passages of each encoding and side a ratio round"
+    )
     args = parser.parse_args()
     if args.event_loop_ab:
         compare_event_loop(args.passages, args.api_processes, args.api_concurrency, args.rounds)
@@ -684,15 +775,12 @@ def main() -> None:
     )
 
     rows: list[tuple[str, dict[str, Any]]] = []
-    floors: dict[str, Floor] = {}
+    ratios: list[dict[tuple[str, str], float]] = []
     database = postgres_database()
     if database is not None:
         name, url = database
         try:
-            floors = {
-                "PostgreSQL": floor_cpu_ms(url, min(args.passages, 200), "json"),
-                "PostgreSQL, f32le-b64": floor_cpu_ms(url, min(args.passages, 200), "b64", "f32le-base64"),
-            }
+            ratios = interleaved_ratios(url, args.ratio_rounds, args.ratio_passages, args.concurrency)
             rows.append(("PostgreSQL", run_http("pg", url, args.passages, args.concurrency)))
             rows.append(
                 (
@@ -747,20 +835,14 @@ def main() -> None:
     print(f"{'target':<40}{TARGET_PER_S:>12.1f}")
     print(f"{'target, f32le-b64':<40}{TARGET_COMPACT_PER_S:>12.1f}{'':>30}{'<= half of JSON':>24}")
     by_label = dict(rows)
-    for label, floor in floors.items():
-        ratio = by_label[label]["server_cpu_ms"] / floor.cpu_ms
-        print(
-            f"{label}: floor (parse + validate + encode + insert, in-process, no HTTP) {floor.cpu_ms:.2f} ms "
-            f"CPU per passage (its PostgreSQL backend {floor.backend_cpu_ms:.2f} ms, wall {floor.wall_ms:.2f} ms); "
-            f"server / floor {ratio:.2f}x (target <= {TARGET_FLOOR_RATIO}x)"
-        )
     if "PostgreSQL" in by_label:
         json_row, b64_row = by_label["PostgreSQL"], by_label["PostgreSQL, f32le-b64"]
         print(
-            f"f32le-base64 / JSON on PostgreSQL: server CPU per passage "
-            f"{b64_row['server_cpu_ms'] / json_row['server_cpu_ms']:.2f}x, "
-            f"throughput {b64_row['per_s'] / json_row['per_s']:.2f}x"
+            "f32le-base64 / JSON on PostgreSQL, the rows above: throughput "
+            f"{b64_row['per_s'] / json_row['per_s']:.2f}x"
         )
+    if ratios:
+        print_ratios(ratios, args.ratio_passages, args.concurrency)
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
     if database is None:
         print("note: measured on SQLite only; the target is stated for PostgreSQL")
