@@ -107,8 +107,12 @@ def prepare_passage(
     present = tuple(code for code in registered if code in body.strain_microstrain)
     rows = [body.strain_microstrain[code] for code in present]
     n_samples = len(rows[0])
-    if isinstance(rows[0], np.ndarray):  # the API hands traces over as float64 arrays
-        strain_f64 = np.stack(rows).astype(np.float64, copy=False)
+    traces: np.ndarray | None = None
+    if isinstance(rows[0], np.ndarray):  # the API hands traces over as arrays
+        stacked = np.stack(rows)
+        if stacked.dtype == TRACE_DTYPE:  # f32le-base64: stored as sent, widened for the digest
+            traces = stacked
+        strain_f64 = stacked.astype(np.float64, copy=False)
     else:
         # fromiter over the chained rows is ~25 % faster than np.array on a list of lists.
         strain_f64 = np.fromiter(
@@ -116,8 +120,8 @@ def prepare_passage(
         ).reshape(len(rows), n_samples)
     if errors := no_response_errors(strain_f64):
         raise InvalidInput("The passage recorded no strain; see 'errors'.", errors=errors)
-    # Values are bounded (|strain| <= 1e6) by the schema, so float32 cannot overflow.
-    traces = strain_f64.astype(TRACE_DTYPE)
+    if traces is None:  # Values are bounded (|strain| <= 1e6) by the schema: no float32 overflow.
+        traces = strain_f64.astype(TRACE_DTYPE)
     return PreparedPassage(
         body=body,
         body_sha256=canonical_digest(body, present, strain_f64),

@@ -59,7 +59,7 @@ def test_decode_is_exact_little_endian_float32() -> None:
     # Hand-built bytes: 1.0 is 0x3f800000, -2.5 is 0xc0200000 (IEEE 754 binary32), little-endian.
     raw = bytes.fromhex("0000803f000020c0")
     decoded = decode_f32le_base64(base64.b64encode(raw).decode())
-    assert decoded is not None and decoded.dtype == np.float64
+    assert decoded is not None and decoded.dtype == np.float32
     assert decoded.tolist() == [1.0, -2.5]
     assert decode_f32le_base64("AAAA=") is None  # bad padding
     assert decode_f32le_base64("AAAAAA==").tolist() == [0.0]  # type: ignore[union-attr]  # 4 bytes

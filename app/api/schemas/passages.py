@@ -235,7 +235,9 @@ def base64_samples_bound(text: str) -> int:
 
 
 def decode_f32le_base64(text: str) -> np.ndarray | None:
-    """A base64 trace as float64 values (each float32 converted exactly), or None if malformed.
+    """A base64 trace as its float32 values (a read-only view of the decoded bytes), or None if
+    malformed. Kept in float32: stored as float32, they are widened once, all traces together,
+    for the digest (`app.services.ingestion.prepare_passage`).
 
     Malformed: not the canonical standard base64 of its bytes (`BASE64_PATTERN`, with the
     unused bits of the last character zero, as every encoder writes them), or a decoded length
@@ -250,7 +252,7 @@ def decode_f32le_base64(text: str) -> np.ndarray | None:
 
     Returns
     -------
-    ndarray, shape (n_samples,), float64, or None
+    ndarray, shape (n_samples,), float32, or None
     """
     try:
         raw = pybase64.b64decode(text, validate=True)
@@ -261,7 +263,7 @@ def decode_f32le_base64(text: str) -> np.ndarray | None:
     partial = len(raw) % 3
     if partial and binascii.b2a_base64(raw[-partial:], newline=False) != text[-4:].encode("ascii"):
         return None  # unused bits set: not the canonical encoding
-    return np.frombuffer(raw, dtype="<f4").astype(np.float64)
+    return np.frombuffer(raw, dtype="<f4")
 
 
 def _finite_within_bound(array: np.ndarray) -> bool:
@@ -276,7 +278,8 @@ def _finite_within_bound(array: np.ndarray) -> bool:
 def _trace_array(
     series: Any, encoding: object, loc: list[Any], errors: list[dict[str, Any]]
 ) -> np.ndarray | None:
-    # The trace as float64 (None after appending an error), as the model's types would check it.
+    # The trace as an array (None after appending an error), as the model's types would check it:
+    # float64 from JSON numbers, float32 from f32le-base64.
     if encoding == F32LE_BASE64:
         if not isinstance(series, str):
             errors.append(
@@ -312,7 +315,7 @@ def _trace_array(
 def traces_as_arrays(
     strain: dict[Any, Any], encoding: object = "json"
 ) -> tuple[dict[str, np.ndarray], list[dict[str, Any]]]:
-    """The traces of a parsed body as float64 arrays, checked as `PassageIn` would check them.
+    """The traces of a parsed body as arrays, checked as `PassageIn` would check them.
 
     Pydantic would build a second list and a float object per sample (about 30 bytes each) to
     check what numpy checks on the array; converting each trace as it comes and dropping its
@@ -325,7 +328,8 @@ def traces_as_arrays(
 
     Returns
     -------
-    arrays : dict of str to ndarray, shape (n_samples,), float64, microstrain
+    arrays : dict of str to ndarray, shape (n_samples,), microstrain
+        float64 for JSON numbers, float32 for ``f32le-base64`` (each value exactly as sent)
     errors : list of problem ``errors`` entries (empty when every trace is valid)
     """
     arrays: dict[str, np.ndarray] = {}
@@ -372,8 +376,8 @@ def traces_as_arrays(
 
 
 def validate_passage(obj: Any) -> PassageInput:
-    """A parsed passage body as `PassageIn` whose traces are float64 arrays (whichever the
-    ``strain_encoding``: the model's own type for the traces is the wire format's).
+    """A parsed passage body as `PassageIn` whose traces are arrays, float64 from JSON and
+    float32 from ``f32le-base64`` (the model's own type for the traces is the wire format's).
 
     The scalar fields go through the model; the traces through `traces_as_arrays`; errors of
     both are reported together, as one model validation would.
