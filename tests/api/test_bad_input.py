@@ -57,6 +57,8 @@ JSON_CASES: list[tuple[str, Callable[[dict], dict], int, str | int]] = [
     ("null in trace", set_sample("A2", None), 422, 5),
     ("bool in trace", set_sample("A3", True), 422, 5),
     ("list in trace", set_sample("A4", [1.0]), 422, 5),
+    # Rows of equal length would convert to a 2-D array: refused as numbers, as a list of lists.
+    ("trace of one-sample lists", edit_trace("B3", lambda s: [[v] for v in s]), 422, 0),
     ("strain beyond 1e6 microstrain", set_sample("A5", 2e6), 422, 5),
     ("strain overflowing float32", set_sample("B1", 1e39), 422, 5),
     ("trace not a list", edit_trace("B2", lambda s: 1.0), 422, "B2"),

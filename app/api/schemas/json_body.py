@@ -188,15 +188,17 @@ def _numbers_as_array(series: Any, text: bytes | memoryview) -> Any:
     JSON writes numbers with these bytes alone, so a C-level scan of the raw bytes
     (``bytes.translate``) tells whether the array holds anything else (a boolean, a null, a
     string, an object) without a per-element type check (``set(map(type, ...))``, nearly as
-    costly as the parse itself); a nested list fails the conversion. Anything not a flat list
-    of numbers is left for the validation to name.
+    costly as the parse itself); a nested list fails the conversion or converts to more than one
+    dimension. Anything not a flat list of numbers is left for the validation to name.
     """
     if not isinstance(series, list) or bytes(text).translate(None, _NUMBER_ARRAY_BYTES):
         return series
     try:
-        return np.fromiter(series, dtype=np.float64, count=len(series))
-    except (TypeError, ValueError):
-        return series  # a nested array
+        # np.array over a flat list of floats beats fromiter (its per-item iterator protocol).
+        array = np.array(series, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        return series  # a ragged nested array
+    return array if array.ndim == 1 else series  # a nested array of equal rows
 
 
 def _parse_with_split_traces(
