@@ -89,9 +89,9 @@ Q_DELTA_ZSTD_V1 = "q-delta-zstd-v1"
 ENCODINGS = (F32LE, Q_DELTA_ZSTD_V1)
 DEFAULT_ENCODING = Q_DELTA_ZSTD_V1
 DEFAULT_STEP_MICROSTRAIN = 2.0**-7
-# Level 3 (zstd's own default), measured on 200 simulator passages (bench/bench_storage.py):
-# 29.9 KB in 0.28 ms; level 1 is 0.8 % larger for no time saved, level 9 1.7 % smaller at
-# 3.4 times the time, level 19 3.3 % smaller at 150 times the time.
+# Level 3 (zstd's own default), measured on 200 simulator passages (bench/bench_storage.py, load
+# 1.2): 29.9 KB in 0.16 ms; level 1 is 0.8 % larger for no time saved, level 9 1.7 % smaller at
+# 4.8 times the time, level 19 3.3 % smaller at 90 times the time.
 ZSTD_LEVEL = 3
 # |x| / step must stay under this: q and its deltas stay exact in float64 and int64.
 MAX_QUANTISED = 2.0**52
