@@ -14,6 +14,7 @@ from typing import Any, cast
 
 import anyio.to_thread
 from fastapi import Depends, FastAPI
+from sqlalchemy.engine import Engine
 
 from app.api.access import AccessControl, AuditMiddleware, authorize, check_every_route_declared
 from app.api.body_limit import BodyLimitMiddleware
@@ -22,7 +23,8 @@ from app.api.openapi import install_problem_openapi
 from app.api.problems import install_problem_handlers
 from app.api.timeouts import BodyTimeoutMiddleware
 from app.config import Settings, concurrency_limit, get_settings
-from app.db.engine import build_engine, session_factory
+from app.db.engine import POOL_TIMEOUT_S, build_engine, session_factory
+from app.services.ingestion import AsyncPassageWriter
 
 #: Pooled connections beyond the concurrency limit: the probes (exempt from the limit) and a
 #: route that would hold a second connection.
@@ -90,6 +92,18 @@ def lower_own_priority(increment: int) -> int:
     return os.getpriority(os.PRIO_PROCESS, 0)
 
 
+#: Connections of the event loop's passage writer: each insert holds one for a round trip of about
+#: a millisecond, so a few serve hundreds of passages a second.
+EVENT_LOOP_WRITER_CONNECTIONS = 4
+
+
+def event_loop_writer(settings: Settings, engine: Engine) -> AsyncPassageWriter | None:
+    """The writer of passages stored on the event loop (PostgreSQL, unless that is turned off)."""
+    if settings.ingest_on_event_loop_max_samples == 0 or engine.dialect.name != "postgresql":
+        return None
+    return AsyncPassageWriter(engine, EVENT_LOOP_WRITER_CONNECTIONS, POOL_TIMEOUT_S)
+
+
 def create_app(settings: Settings | None = None, *, run_worker: bool = False) -> FastAPI:
     """The API; with ``run_worker`` a worker process runs beside it (the embedded setup)."""
     settings = settings or get_settings()
@@ -119,9 +133,15 @@ def create_app(settings: Settings | None = None, *, run_worker: bool = False) ->
 
             delivery = start_delivery_thread(app.state.session_factory, settings)
         app.state.access.audit.start()
+        writer = event_loop_writer(settings, app.state.engine)
+        if writer is not None:
+            await writer.open()
+            app.state.passage_writer = writer
         try:
             yield
         finally:
+            if writer is not None:
+                await writer.close()
             app.state.access.audit.stop()
             if delivery is not None:
                 delivery[1].set()

@@ -52,7 +52,7 @@ from app.config import Settings
 from app.db.engine import engine_of, unit_of_work
 from app.errors import InvalidInput, NotFound, ProblemError, field_error
 from app.services import ingestion, passages
-from app.services.ingestion import IngestOutcome, SensorCodeCache
+from app.services.ingestion import AsyncPassageWriter, IngestOutcome, SensorCodeCache
 from app.services.passage_input import PassageInput
 
 router = APIRouter(tags=["passages"])
@@ -157,10 +157,35 @@ def _ingest_and_commit(
     outcome = ingestion.ingest_new_passage(engine_of(factory), bridge_id, passage, settings, cache)
     if outcome is not None:
         return outcome, passage_read(passages.new_passage_view(outcome.passage))
+    return _commit_in_session(factory, bridge_id, passage, settings, cache)
+
+
+def _commit_in_session(
+    factory: sessionmaker[Session],
+    bridge_id: int,
+    passage: PassageInput,
+    settings: Settings,
+    cache: SensorCodeCache,
+) -> tuple[IngestOutcome, PassageRead]:
     with unit_of_work(factory) as session:
         outcome = ingestion.ingest_passage(session, bridge_id, passage, settings, cache)
         view = passages.views_of(session, [outcome.passage], [outcome.created])[0]
     return outcome, passage_read(view)
+
+
+async def _ingest_on_event_loop(
+    state: Any, bridge_id: int, body: object, cache: SensorCodeCache
+) -> tuple[IngestOutcome, PassageRead]:
+    """`_ingest_and_commit` on the loop, the common case's insert awaited (the app's
+    `AsyncPassageWriter`): the loop parses and checks other passages meanwhile."""
+    writer: AsyncPassageWriter | None = getattr(state, "passage_writer", None)
+    if writer is None:  # not started by the app's lifespan
+        return _ingest_and_commit(state.session_factory, bridge_id, body, state.settings, cache)
+    passage = _validated_passage(body, state.settings)
+    outcome = await ingestion.ingest_new_passage_async(writer, bridge_id, passage, state.settings, cache)
+    if outcome is not None:
+        return outcome, passage_read(passages.new_passage_view(outcome.passage))
+    return _commit_in_session(state.session_factory, bridge_id, passage, state.settings, cache)
 
 
 class _IngestRoute(APIRoute):
@@ -204,16 +229,12 @@ async def ingest_passage(bridge_id: BridgeId, body: PassageJsonBody, request: Re
 
 async def _ingest(request: Request, bridge_id: int, body: object) -> Response:
     state = request.app.state
+    cache = get_sensor_code_cache(request)
     work = functools.partial(
-        _ingest_and_commit,
-        state.session_factory,
-        bridge_id,
-        body,
-        state.settings,
-        get_sensor_code_cache(request),
+        _ingest_and_commit, state.session_factory, bridge_id, body, state.settings, cache
     )
     if _on_event_loop(body, state.settings):
-        outcome, read = work()
+        outcome, read = await _ingest_on_event_loop(state, bridge_id, body, cache)
     else:
         # The loop's executor rather than anyio's thread limiter (run_in_threadpool): the hop skips
         # the limiter's bookkeeping; the concurrency limit already bounds the requests that wait.

@@ -62,6 +62,10 @@ POOL_MAX_OVERFLOW = 10
 POOL_TIMEOUT_S = 10.0
 
 
+#: Every PostgreSQL session's options (see `build_engine`).
+POSTGRES_OPTIONS = "-c TimeZone=UTC"
+
+
 def build_engine(
     url: str, *, sqlite_busy_timeout_ms: int = SQLITE_BUSY_TIMEOUT_MS, pool_size: int = 10
 ) -> Engine:
@@ -93,7 +97,7 @@ def build_engine(
         pool_recycle=1800,
         json_serializer=json_text,
         json_deserializer=orjson.loads,
-        connect_args={"options": "-c TimeZone=UTC"},
+        connect_args={"options": POSTGRES_OPTIONS},
         **pool,
     )
 

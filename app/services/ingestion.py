@@ -35,6 +35,7 @@ from app.config import Settings
 from app.db.models import Passage
 from app.db.repositories import bridges as bridges_repo
 from app.db.repositories import passages as repo
+from app.db.repositories.passages import AsyncPassageWriter
 from app.errors import Conflict, ExistingResource, InvalidInput, NotFound, ProblemError, field_error
 from app.services.bridges import require_bridge
 from app.services.passage_input import (
@@ -305,13 +306,12 @@ def ingest_new_passage(
     general path must answer: another database, a bridge not cached (or its f1 due for a
     re-read), or a vendor id already stored (a retry or a conflict, which take reads).
     """
-    known = cache.cached(bridge_id)
-    if known is None or not repo.can_insert_without_session(engine):
+    if not repo.can_insert_without_session(engine):
         return None
-    codes, f1_hz, cutoff_hz = known
-    now = utc_now()
-    prepared = prepare_passage(body, codes, settings.max_samples_per_trace, now, f1_hz, cutoff_hz)
-    values = _passage_values(bridge_id, prepared, now)
+    new = _new_passage(bridge_id, body, settings, cache)
+    if new is None:
+        return None
+    values, prepared = new
     try:
         new_id = repo.insert_new_passage_autocommit(
             engine, values, prepared.sensor_codes, prepared.traces_f32
@@ -319,9 +319,43 @@ def ingest_new_passage(
     except IntegrityError as exc:  # the vendor id cannot collide: only the bridge's foreign key
         cache.forget(bridge_id)
         raise BridgeGone(f"No bridge with id {bridge_id}.") from exc
-    if new_id is None:
+    return None if new_id is None else IngestOutcome(passage=Passage(id=new_id, **values), created=True)
+
+
+async def ingest_new_passage_async(
+    writer: AsyncPassageWriter,
+    bridge_id: int,
+    body: PassageInput,
+    settings: Settings,
+    cache: SensorCodeCache,
+) -> IngestOutcome | None:
+    """`ingest_new_passage` with the insert awaited on the event loop (`AsyncPassageWriter`):
+    the checks and the encoding run on the loop, and it serves other requests during the round
+    trip. None, with nothing stored, for the same cases."""
+    new = _new_passage(bridge_id, body, settings, cache)
+    if new is None:
         return None
-    return IngestOutcome(passage=Passage(id=new_id, **values), created=True)
+    values, prepared = new
+    try:
+        new_id = await writer.insert_new_passage(values, prepared.sensor_codes, prepared.traces_f32)
+    except IntegrityError as exc:
+        cache.forget(bridge_id)
+        raise BridgeGone(f"No bridge with id {bridge_id}.") from exc
+    return None if new_id is None else IngestOutcome(passage=Passage(id=new_id, **values), created=True)
+
+
+def _new_passage(
+    bridge_id: int, body: PassageInput, settings: Settings, cache: SensorCodeCache
+) -> tuple[dict[str, Any], PreparedPassage] | None:
+    """The row values and the prepared passage, checked against the cached bridge; None when
+    the bridge is not cached (the general path reads it)."""
+    known = cache.cached(bridge_id)
+    if known is None:
+        return None
+    codes, f1_hz, cutoff_hz = known
+    now = utc_now()
+    prepared = prepare_passage(body, codes, settings.max_samples_per_trace, now, f1_hz, cutoff_hz)
+    return _passage_values(bridge_id, prepared, now), prepared
 
 
 def check_batch_size(n_items: int, max_batch_items: int) -> None:

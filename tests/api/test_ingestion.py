@@ -211,13 +211,18 @@ def test_a_small_passage_is_stored_on_the_event_loop_and_a_large_one_in_a_thread
     import app.api.passages as passages_route
 
     hops: list[str] = []
-    real_work = passages_route._ingest_and_commit
+    real_work, real_loop_work = passages_route._ingest_and_commit, passages_route._ingest_on_event_loop
 
     def recorded_work(*args, **kwargs):  # type: ignore[no-untyped-def]
         hops.append("loop" if _in_event_loop_thread() else "thread")
         return real_work(*args, **kwargs)
 
+    async def recorded_loop_work(*args, **kwargs):  # type: ignore[no-untyped-def]
+        hops.append("loop")
+        return await real_loop_work(*args, **kwargs)
+
     monkeypatch.setattr(passages_route, "_ingest_and_commit", recorded_work)
+    monkeypatch.setattr(passages_route, "_ingest_on_event_loop", recorded_loop_work)
     n_samples = len(passage_body("probe", MEASURED_AT, 20.0)["strain_microstrain"]["A1"]) * len(SENSORS)
     stored = []
     for limit in (n_samples, n_samples - 1, 0):
@@ -227,9 +232,11 @@ def test_a_small_passage_is_stored_on_the_event_loop_and_a_large_one_in_a_thread
         response = post(client, bridge, body)
         assert response.status_code == 202, response.text
         assert post(client, bridge, body).status_code == 200  # a retry, on the same path
+        other = post(client, bridge, passage_body("other", MEASURED_AT, 20.0, decimals=6, seed=6))
+        assert other.status_code == 202, other.text  # the bridge cached: the session-free insert
         stored.append(stored_trace(database_url, response.json()["id"]))
     on_loop = "loop" if database_url.startswith("postgresql") else "thread"
-    assert hops == [on_loop, on_loop, "thread", "thread", "thread", "thread"]
+    assert hops == [on_loop] * 3 + ["thread"] * 6
     assert all(codes == stored[0][0] and np.array_equal(trace, stored[0][1]) for codes, trace in stored)
 
 
@@ -265,20 +272,28 @@ def test_a_new_passage_is_stored_without_a_session_as_a_session_stores_it(
     client: TestClient, database_url: str, monkeypatch
 ) -> None:  # type: ignore[no-untyped-def]
     """On PostgreSQL, a new passage of a cached bridge takes one autocommit statement without a
-    session; its rows and its answer are those of the session path, which SQLite, a first
-    passage (the bridge not cached yet) and a retry take."""
-    from app.db.repositories import passages as passages_repo
+    session (awaited on the event loop); its rows and its answer are those of the session path,
+    which SQLite, a first passage (the bridge not cached yet) and a retry take."""
     from app.services import ingestion
 
-    outcomes: list[bool] = []
-    real_ingest_new = ingestion.ingest_new_passage
+    outcomes: list[tuple[str, bool]] = []
+    real_ingest_new, real_ingest_new_async = ingestion.ingest_new_passage, ingestion.ingest_new_passage_async
 
     def recorded(*args, **kwargs):  # type: ignore[no-untyped-def]
         outcome = real_ingest_new(*args, **kwargs)
-        outcomes.append(outcome is not None)
+        outcomes.append(("blocking", outcome is not None))
         return outcome
 
+    async def recorded_async(*args, **kwargs):  # type: ignore[no-untyped-def]
+        outcome = await real_ingest_new_async(*args, **kwargs)
+        outcomes.append(("awaited", outcome is not None))
+        return outcome
+
+    async def never(*args, **kwargs):  # type: ignore[no-untyped-def]
+        return None
+
     monkeypatch.setattr(ingestion, "ingest_new_passage", recorded)
+    monkeypatch.setattr(ingestion, "ingest_new_passage_async", recorded_async)
     fast, slow = (client.post("/v1/bridges", json=bridge_body(name)).json() for name in ("fast", "slow"))
     body = passage_body("same", MEASURED_AT, 21.0, decimals=6, noise_microstrain=0.5, seed=5)
     warm_up = passage_body("warm-up", MEASURED_AT, 20.0)
@@ -286,12 +301,15 @@ def test_a_new_passage_is_stored_without_a_session_as_a_session_stores_it(
     fast_answer = post(client, fast, body)
     retry = post(client, fast, body)
     with monkeypatch.context() as without_fast_path:
-        without_fast_path.setattr(passages_repo, "can_insert_without_session", lambda engine: False)
+        without_fast_path.setattr(ingestion, "ingest_new_passage", lambda *args, **kwargs: None)
+        without_fast_path.setattr(ingestion, "ingest_new_passage_async", never)
         assert post(client, slow, warm_up).status_code == 202
         slow_answer = post(client, slow, body)
 
-    on_postgresql = database_url.startswith("postgresql")
-    assert outcomes == [False, on_postgresql, False, False, False]
+    if database_url.startswith("postgresql"):  # small passages: on the event loop
+        assert outcomes == [("awaited", False), ("awaited", True), ("awaited", False)]
+    else:  # SQLite: in a thread, always the session's path
+        assert outcomes == [("blocking", False)] * 3
     assert (fast_answer.status_code, retry.status_code, slow_answer.status_code) == (202, 200, 202)
     assert retry.json() == fast_answer.json()
     fast_read, slow_read = fast_answer.json(), slow_answer.json()

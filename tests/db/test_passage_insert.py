@@ -171,3 +171,68 @@ def test_without_a_session_a_lost_connection_empties_the_pool(postgres_url: str)
         assert _stored(engine) == (1, 1)
     finally:
         engine.dispose()
+
+
+def test_the_event_loop_writer_stores_as_the_blocking_call_and_recovers_from_a_restart(
+    postgres_url: str,
+) -> None:
+    """`AsyncPassageWriter`: the same rows as `insert_new_passage_autocommit`, None for a vendor
+    id that exists, SQLAlchemy's errors; and after every backend is killed, one statement fails
+    and the next gets a live connection, not one of the dead idle ones."""
+    import asyncio
+
+    from sqlalchemy.exc import OperationalError
+
+    engine = build_engine(postgres_url, pool_size=1)
+    with unit_of_work(session_factory(engine)) as session:
+        bridge_id = make_bridge(session).id
+
+    async def scenario() -> None:
+        writer = repo.AsyncPassageWriter(engine, max_connections=3, timeout_s=5.0)
+        await writer.open()
+        try:
+            ids = await asyncio.gather(
+                *(writer.insert_new_passage(_values(bridge_id, f"a{k}"), CODES, TRACES) for k in range(3))
+            )
+            assert all(isinstance(i, int) for i in ids) and len(set(ids)) == 3
+            assert await writer.insert_new_passage(_values(bridge_id, "a0"), CODES, TRACES) is None
+            with pytest.raises(IntegrityError):
+                await writer.insert_new_passage(_values(2_000_000, "a9"), CODES, TRACES)
+            _kill_other_backends(postgres_url)
+            with pytest.raises(OperationalError):
+                await writer.insert_new_passage(_values(bridge_id, "k1"), CODES, TRACES)
+            assert await writer.insert_new_passage(_values(bridge_id, "k1"), CODES, TRACES) is not None
+        finally:
+            await writer.close()
+
+    try:
+        asyncio.run(scenario())
+        engine.dispose()  # its own connection was killed with the others
+        assert _stored(engine) == (4, 4)
+        with unit_of_work(session_factory(engine)) as session:
+            trace = session.get(PassageTrace, min(_ids(engine)))
+            assert trace is not None
+            np.testing.assert_array_equal(
+                repo.decode_trace_row(trace, 3), np.frombuffer(TRACES, dtype="<f4").reshape(2, 3)
+            )
+    finally:
+        engine.dispose()
+
+
+def _ids(engine: Engine) -> list[int]:
+    with unit_of_work(session_factory(engine), read_only=True) as session:
+        return list(session.scalars(select(Passage.id)))
+
+
+def _kill_other_backends(postgres_url: str) -> int:
+    killer = build_engine(postgres_url, pool_size=1)
+    try:
+        with killer.connect() as connection:
+            return int(
+                connection.exec_driver_sql(
+                    "SELECT count(pg_terminate_backend(pid)) FROM pg_stat_activity "
+                    "WHERE datname = current_database() AND pid <> pg_backend_pid()"
+                ).scalar_one()
+            )
+    finally:
+        killer.dispose()

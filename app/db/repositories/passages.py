@@ -20,14 +20,17 @@ import numpy as np
 import psycopg
 from numpy.typing import ArrayLike, NDArray
 from psycopg.pq import TransactionStatus
+from psycopg_pool import AsyncConnectionPool, PoolTimeout
 from sqlalchemy import Table, bindparam, insert, select
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.engine import Connection, Engine
 from sqlalchemy.exc import DBAPIError
+from sqlalchemy.exc import TimeoutError as SqlAlchemyTimeout
 from sqlalchemy.orm import Session
 from sqlalchemy.pool import PoolProxiedConnection
 
 from app.db import trace_codec
+from app.db.engine import POSTGRES_OPTIONS
 from app.db.models import Passage, PassageDaf, PassageTrace, Sensor
 from app.db.repositories.arrays import bound_params, compiled_once
 
@@ -202,11 +205,7 @@ def insert_new_passage_autocommit(
     `OperationalError` for a lost connection, after which the pool starts afresh), as from a
     session.
     """
-    if set(values) != _PASSAGE_VALUE_NAMES:
-        raise ValueError(f"passage values must be exactly {sorted(_PASSAGE_VALUE_NAMES)}")
-    trace = trace_columns(np.frombuffer(traces_f32, dtype="<f4").reshape(len(sensor_codes), -1))
-    compiled = compiled_once(_INSERT_PASSAGE_WITH_TRACE_PG, engine.dialect)
-    bound = bound_params(compiled, _pg_params(values, sensor_codes, trace))
+    compiled, bound = _new_passage_statement(engine.dialect, values, sensor_codes, traces_f32)
     pooled = engine.raw_connection()
     driver = cast(psycopg.Connection[Any], pooled.driver_connection)
     try:
@@ -225,6 +224,66 @@ def insert_new_passage_autocommit(
     finally:
         pooled.close()
     return None if row is None else int(row[0])
+
+
+class AsyncPassageWriter:
+    """`insert_new_passage_autocommit` from the event loop: psycopg's async driver on a small
+    pool of its own, so the loop serves other requests while PostgreSQL writes.
+
+    Blocking the loop for the statement's round trip cost more than the wait itself on a 2-core
+    machine: the loop could not parse the next body meanwhile, and each blocking wait cost CPU of
+    its own. Same statement, same bound values, same errors (SQLAlchemy's) as the blocking call.
+    Open and close it on the loop that uses it (the app's lifespan).
+    """
+
+    def __init__(self, engine: Engine, max_connections: int, timeout_s: float) -> None:
+        self._dialect = engine.dialect
+        self._pool = AsyncConnectionPool(
+            engine.url.set(drivername="postgresql").render_as_string(hide_password=False),
+            min_size=1,
+            max_size=max_connections,
+            timeout=timeout_s,
+            kwargs={"autocommit": True, "options": POSTGRES_OPTIONS},
+            open=False,
+        )
+
+    async def open(self) -> None:
+        await self._pool.open()  # connects in the background: the first insert waits if need be
+
+    async def close(self) -> None:
+        await self._pool.close()
+
+    async def insert_new_passage(
+        self, values: dict[str, Any], sensor_codes: Sequence[str], traces_f32: bytes
+    ) -> int | None:
+        """The new passage's id, or None (nothing inserted) if its vendor id exists."""
+        compiled, bound = _new_passage_statement(self._dialect, values, sensor_codes, traces_f32)
+        try:
+            async with self._pool.connection() as connection:
+                cursor = await connection.execute(compiled.string, bound, prepare=True)
+                row = await cursor.fetchone()
+        except PoolTimeout as exc:
+            raise SqlAlchemyTimeout(
+                f"no connection to write the passage within {self._pool.timeout} s"
+            ) from exc
+        except psycopg.Error as exc:
+            if isinstance(exc, psycopg.OperationalError):
+                await self._pool.check()  # a restart took every idle connection too: drop them now
+            raise DBAPIError.instance(
+                compiled.string, bound, exc, psycopg.Error, hide_parameters=True
+            ) from exc
+        return None if row is None else int(row[0])
+
+
+def _new_passage_statement(
+    dialect: Any, values: dict[str, Any], sensor_codes: Sequence[str], traces_f32: bytes
+) -> tuple[Any, dict[str, Any]]:
+    """The passage-and-trace statement, compiled once, and its bound parameters."""
+    if set(values) != _PASSAGE_VALUE_NAMES:
+        raise ValueError(f"passage values must be exactly {sorted(_PASSAGE_VALUE_NAMES)}")
+    trace = trace_columns(np.frombuffer(traces_f32, dtype="<f4").reshape(len(sensor_codes), -1))
+    compiled = compiled_once(_INSERT_PASSAGE_WITH_TRACE_PG, dialect)
+    return compiled, bound_params(compiled, _pg_params(values, sensor_codes, trace))
 
 
 def _drop_connections(engine: Engine, pooled: PoolProxiedConnection, driver: Any, exc: psycopg.Error) -> None:
