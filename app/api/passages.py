@@ -125,14 +125,15 @@ def _samples_bound(series: object) -> int:
 def _on_event_loop(body: object, settings: Settings) -> bool:
     """Whether to validate and store this passage on the event loop: a small one on PostgreSQL.
 
-    Its work (a few ms of CPU, one autocommit insert on a pooled connection) costs less than
-    handing it to a worker thread and back: with the hop, and the GIL passing between the loop
-    and the thread at every release (numpy, zstd, the socket), a passage took 1.16 to 1.3 times
-    the server CPU in JSON and 1.12 to 1.35 times in the compact encoding on a thread
-    (`bench/bench_ingest.py --event-loop-ab`, two runs of three alternating rounds each, two API
-    processes, 16 connections).
-    The loop is busy for that time, as it already is while parsing the body; a large passage, or
-    SQLite (whose write lock may be held by the worker for a while), takes the thread.
+    Its work (a few ms of CPU, and one insert, awaited) costs less than handing it to a worker
+    thread and back: with the hop, and the GIL passing between the loop and the thread at every
+    release (numpy, zstd, the socket), a passage took 1.16 to 1.3 times the server CPU in JSON
+    and 1.12 to 1.35 times in the compact encoding on a thread (`bench/bench_ingest.py
+    --event-loop-ab`, two runs of three alternating rounds each, two API processes, 16
+    connections, with the insert then blocking the loop).
+    The loop is busy for the checks and the encoding, as it already is while parsing the body; a
+    large passage, or SQLite (whose write lock may be held by the worker for a while), takes the
+    thread.
     """
     limit = settings.ingest_on_event_loop_max_samples
     if limit == 0 or settings.database_url.startswith("sqlite"):
@@ -220,8 +221,9 @@ class _IngestRoute(APIRoute):
 async def ingest_passage(bridge_id: BridgeId, body: PassageJsonBody, request: Request) -> Response:
     """Accept one passage: 202 once it and its traces are committed, 200 for a retry.
 
-    The hot path: the body is parsed on the event loop, then validation,
-    the inserts and the commit run in ONE worker-thread call. Sync dependencies would each
+    The hot path: the body is parsed on the event loop; a small passage is then checked and
+    encoded there and its insert awaited (`_ingest_on_event_loop`), a large one goes to ONE
+    worker-thread call for validation, the insert and the commit. Sync dependencies would each
     cost a thread hop of their own (session open, settings, route, session close).
     """
     return await _ingest(request, bridge_id, body)
