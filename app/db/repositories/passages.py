@@ -200,10 +200,10 @@ def insert_new_passage_autocommit(
 
     The same statement, with the same bound values, as one autocommit transaction on a pooled
     connection's driver: nothing but the statement runs, and the session, its transaction and
-    SQLAlchemy's execution context are not built for it. Its commit is done when this returns. Errors come out as SQLAlchemy's
-    (`sqlalchemy.exc.DBAPIError.instance`: an `IntegrityError` for a bridge deleted meanwhile, an
-    `OperationalError` for a lost connection, after which the pool starts afresh), as from a
-    session.
+    SQLAlchemy's execution context are not built for it. Its commit is done when this returns.
+    Errors come out as SQLAlchemy's (`sqlalchemy.exc.DBAPIError.instance`: an `IntegrityError`
+    for a bridge deleted meanwhile, an `OperationalError` for a lost connection, after which the
+    pool starts afresh), as from a session.
     """
     compiled, bound = _new_passage_statement(engine.dialect, values, sensor_codes, traces_f32)
     pooled = engine.raw_connection()
@@ -230,10 +230,12 @@ class AsyncPassageWriter:
     """`insert_new_passage_autocommit` from the event loop: psycopg's async driver on a small
     pool of its own, so the loop serves other requests while PostgreSQL writes.
 
-    Blocking the loop for the statement's round trip cost more than the wait itself on a 2-core
-    machine: the loop could not parse the next body meanwhile, and each blocking wait cost CPU of
-    its own. Same statement, same bound values, same errors (SQLAlchemy's) as the blocking call.
-    Open and close it on the loop that uses it (the app's lifespan).
+    A loop blocked in the driver for the round trip parsed no other body meanwhile, and on the
+    2-core machine of the benchmarks each blocking wait also cost CPU of its own. Same statement,
+    same bound values, same errors (SQLAlchemy's) as the blocking call. A request cancelled
+    during the statement leaves its connection busy: the pool discards it (the statement may
+    still commit, but nothing was acknowledged). Open and close it on the loop that uses it (the
+    app's lifespan).
     """
 
     def __init__(self, engine: Engine, max_connections: int, timeout_s: float) -> None:
