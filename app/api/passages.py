@@ -122,8 +122,10 @@ def _samples_bound(series: object) -> int:
     return base64_samples_bound(series) if isinstance(series, str) else 0
 
 
-def _on_event_loop(body: object, settings: Settings) -> bool:
-    """Whether to validate and store this passage on the event loop: a small one on PostgreSQL.
+def _small_enough_for_the_loop(body: object, settings: Settings) -> bool:
+    """Whether this passage is small enough to validate and store on the event loop, where the
+    app started an event-loop writer (PostgreSQL, `SHM_INGEST_ON_EVENT_LOOP_MAX_SAMPLES` not 0:
+    `app.main.event_loop_writer` decides).
 
     Its work (a few ms of CPU, and one insert, awaited) costs less than handing it to a worker
     thread and back: with the hop, and the GIL passing between the loop and the thread at every
@@ -135,13 +137,10 @@ def _on_event_loop(body: object, settings: Settings) -> bool:
     large passage, or SQLite (whose write lock may be held by the worker for a while), takes the
     thread.
     """
-    limit = settings.ingest_on_event_loop_max_samples
-    if limit == 0 or settings.database_url.startswith("sqlite"):
-        return False
     strain = body.get("strain_microstrain") if isinstance(body, dict) else None
     if not isinstance(strain, dict):
         return False  # refused by validation: the thread, as any other refusal
-    return sum(map(_samples_bound, strain.values())) <= limit
+    return sum(map(_samples_bound, strain.values())) <= settings.ingest_on_event_loop_max_samples
 
 
 def _validated_passage(body: object, settings: Settings) -> PassageInput:
@@ -175,13 +174,10 @@ def _commit_in_session(
 
 
 async def _ingest_on_event_loop(
-    state: Any, bridge_id: int, body: object, cache: SensorCodeCache
+    state: Any, writer: AsyncPassageWriter, bridge_id: int, body: object, cache: SensorCodeCache
 ) -> tuple[IngestOutcome, PassageRead]:
-    """`_ingest_and_commit` on the loop, the common case's insert awaited (the app's
-    `AsyncPassageWriter`): the loop parses and checks other passages meanwhile."""
-    writer: AsyncPassageWriter | None = getattr(state, "passage_writer", None)
-    if writer is None:  # not started by the app's lifespan
-        return _ingest_and_commit(state.session_factory, bridge_id, body, state.settings, cache)
+    """`_ingest_and_commit` on the loop, the common case's insert awaited (`writer`): the loop
+    parses and checks other passages meanwhile."""
     passage = _validated_passage(body, state.settings)
     outcome = await ingestion.ingest_new_passage_async(writer, bridge_id, passage, state.settings, cache)
     if outcome is not None:
@@ -232,12 +228,13 @@ async def ingest_passage(bridge_id: BridgeId, body: PassageJsonBody, request: Re
 async def _ingest(request: Request, bridge_id: int, body: object) -> Response:
     state = request.app.state
     cache = get_sensor_code_cache(request)
-    work = functools.partial(
-        _ingest_and_commit, state.session_factory, bridge_id, body, state.settings, cache
-    )
-    if _on_event_loop(body, state.settings):
-        outcome, read = await _ingest_on_event_loop(state, bridge_id, body, cache)
+    writer: AsyncPassageWriter | None = getattr(state, "passage_writer", None)  # set by the lifespan
+    if writer is not None and _small_enough_for_the_loop(body, state.settings):
+        outcome, read = await _ingest_on_event_loop(state, writer, bridge_id, body, cache)
     else:
+        work = functools.partial(
+            _ingest_and_commit, state.session_factory, bridge_id, body, state.settings, cache
+        )
         # The loop's executor rather than anyio's thread limiter (run_in_threadpool): the hop skips
         # the limiter's bookkeeping; the concurrency limit already bounds the requests that wait.
         outcome, read = await asyncio.get_running_loop().run_in_executor(None, work)

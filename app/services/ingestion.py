@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import itertools
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
@@ -245,22 +246,24 @@ class SensorCodeCache:
         """(codes, f1_hz, prefilter_cutoff_hz) when all are held and the f1 is fresh; else None
         (`get` and `analysis_settings` then read them)."""
         codes = self._codes.get(bridge_id)
-        settings = self._f1.get(bridge_id)
-        if codes is None or settings is None or time.monotonic() - settings[1] > self.f1_ttl_s:
-            return None
-        return (codes, *settings[0])
+        settings = self._fresh_settings(bridge_id, time.monotonic())
+        return None if codes is None or settings is None else (codes, *settings)
 
     def f1_hz(self, session: Session, bridge_id: int) -> float | None:
         return self.analysis_settings(session, bridge_id)[0]
 
     def analysis_settings(self, session: Session, bridge_id: int) -> tuple[float | None, float | None]:
         """(f1_hz, prefilter_cutoff_hz) of the bridge, re-read after `f1_ttl_s`."""
-        cached = self._f1.get(bridge_id)
         now = time.monotonic()
-        if cached is None or now - cached[1] > self.f1_ttl_s:
-            cached = (bridge_analysis_settings(session, bridge_id), now)
-            self._f1[bridge_id] = cached
-        return cached[0]
+        settings = self._fresh_settings(bridge_id, now)
+        if settings is None:
+            settings = bridge_analysis_settings(session, bridge_id)
+            self._f1[bridge_id] = (settings, now)
+        return settings
+
+    def _fresh_settings(self, bridge_id: int, now: float) -> tuple[float | None, float | None] | None:
+        cached = self._f1.get(bridge_id)
+        return None if cached is None or now - cached[1] > self.f1_ttl_s else cached[0]
 
     def forget(self, bridge_id: int) -> None:
         self._codes.pop(bridge_id, None)
@@ -312,14 +315,11 @@ def ingest_new_passage(
     if new is None:
         return None
     values, prepared = new
-    try:
+    with _bridge_gone_on_foreign_key(bridge_id, cache):
         new_id = repo.insert_new_passage_autocommit(
             engine, values, prepared.sensor_codes, prepared.traces_f32
         )
-    except IntegrityError as exc:  # the vendor id cannot collide: only the bridge's foreign key
-        cache.forget(bridge_id)
-        raise BridgeGone(f"No bridge with id {bridge_id}.") from exc
-    return None if new_id is None else IngestOutcome(passage=Passage(id=new_id, **values), created=True)
+    return _created(new_id, values)
 
 
 async def ingest_new_passage_async(
@@ -336,11 +336,22 @@ async def ingest_new_passage_async(
     if new is None:
         return None
     values, prepared = new
-    try:
+    with _bridge_gone_on_foreign_key(bridge_id, cache):
         new_id = await writer.insert_new_passage(values, prepared.sensor_codes, prepared.traces_f32)
+    return _created(new_id, values)
+
+
+@contextmanager
+def _bridge_gone_on_foreign_key(bridge_id: int, cache: SensorCodeCache) -> Iterator[None]:
+    # The vendor id cannot collide (ON CONFLICT DO NOTHING): only the bridge's foreign key.
+    try:
+        yield
     except IntegrityError as exc:
         cache.forget(bridge_id)
         raise BridgeGone(f"No bridge with id {bridge_id}.") from exc
+
+
+def _created(new_id: int | None, values: dict[str, Any]) -> IngestOutcome | None:
     return None if new_id is None else IngestOutcome(passage=Passage(id=new_id, **values), created=True)
 
 
