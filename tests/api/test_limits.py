@@ -572,3 +572,16 @@ def test_the_default_limit_is_smaller_on_sqlite_whose_write_lock_the_worker_shar
     assert concurrency_limit(pg, embedded_worker=True) == min(16, 2 * usable_cores() + 2)
     assert concurrency_limit(Settings(database_url="sqlite:///x.sqlite3"), embedded_worker=True) == 4
     assert concurrency_limit(pg.model_copy(update={"max_concurrent_requests": 9}), embedded_worker=True) == 9
+
+
+def test_a_nested_array_of_equal_rows_is_left_for_the_validation() -> None:
+    # np.array would make it a 2-D array of floats; it must stay the list the validation refuses.
+    import numpy as np
+
+    from app.api.schemas.json_body import _numbers_as_array
+
+    nested = [[1.0], [2.5]]
+    assert _numbers_as_array(nested, b"[[1.0],[2.5]]") is nested
+    assert _numbers_as_array([[1.0], [2.0, 3.0]], b"[[1.0],[2.0,3.0]]") == [[1.0], [2.0, 3.0]]
+    flat = _numbers_as_array([1, 2.5, -3e2], b"[1, 2.5, -3e2]")
+    assert isinstance(flat, np.ndarray) and flat.dtype == np.float64 and flat.tolist() == [1.0, 2.5, -300.0]

@@ -236,3 +236,44 @@ def _kill_other_backends(postgres_url: str) -> int:
             )
     finally:
         killer.dispose()
+
+
+def test_the_event_loop_writer_gives_sqlalchemys_timeout_when_its_connections_are_held(
+    postgres_url: str,
+) -> None:
+    """A statement hung in PostgreSQL (here: waiting on a lock of the bridge row) holds its
+    connection; once all are held, the next passage waits `timeout_s` and gets SQLAlchemy's
+    TimeoutError, which the API answers with 503 as for its own pool."""
+    import asyncio
+
+    from sqlalchemy import text
+    from sqlalchemy.exc import TimeoutError as PoolTimeout
+
+    from app.api.problems import PoolTimeout as AnsweredWith503
+
+    assert PoolTimeout is AnsweredWith503
+    engine = build_engine(postgres_url, pool_size=2)
+    with unit_of_work(session_factory(engine)) as session:
+        bridge_id = make_bridge(session).id
+
+    async def scenario(locker: Any) -> None:
+        writer = repo.AsyncPassageWriter(engine, max_connections=1, timeout_s=0.3)
+        await writer.open()
+        try:
+            hung = asyncio.create_task(writer.insert_new_passage(_values(bridge_id, "h1"), CODES, TRACES))
+            await asyncio.sleep(0.5)  # the insert holds the one connection, waiting on the lock
+            assert not hung.done()
+            with pytest.raises(PoolTimeout):
+                await writer.insert_new_passage(_values(bridge_id, "h2"), CODES, TRACES)
+            locker.rollback()  # the lock goes: the hung insert completes
+            assert isinstance(await asyncio.wait_for(hung, 5.0), int)
+        finally:
+            await writer.close()
+
+    try:
+        with engine.connect() as locker:
+            locker.execute(text("SELECT id FROM bridges WHERE id = :id FOR UPDATE"), {"id": bridge_id})
+            asyncio.run(scenario(locker))
+        assert _stored(engine) == (1, 1)
+    finally:
+        engine.dispose()
