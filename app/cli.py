@@ -266,10 +266,11 @@ def _database_label(url: str) -> str:
         return "(unparsable URL)"
 
 
-#: The demo's defaults: 4 passages/s and 60 s windows (the shortest a bridge may have) close a
-#: window every minute with about 240 passages in it (about 20 per speed bin over 15-18 m/s).
 #: uvicorn's exit status when the server did not start (`uvicorn.run` exits with it too).
 STARTUP_FAILURE_EXIT_CODE = 3
+
+#: The demo's defaults: 4 passages/s and 60 s windows (the shortest a bridge may have) close a
+#: window every minute with about 240 passages in it (about 20 per speed bin over 15-18 m/s).
 DEMO_RATE_HZ = 4.0
 DEMO_WINDOW_S = 60
 

@@ -56,10 +56,10 @@ class Settings(BaseSettings):
         default=131_072,
         ge=0,
         description="On PostgreSQL, a single passage of at most this many samples in all (15 x 2,000 is "
-        "30,000) is validated and stored on the server's event loop instead of a worker thread: "
-        "the thread hop and the GIL hand-offs around it cost more CPU than the work (README "
-        "'Limits and timeouts'). 0: always a worker thread; set it when PostgreSQL is across a "
-        "network, where the insert's round trip would hold the event loop.",
+        "30,000) is validated and encoded on the server's event loop, its insert awaited there, "
+        "instead of a worker thread: the thread hop and the GIL hand-offs around it cost more CPU "
+        "than the work (README 'Limits and timeouts'). The loop answers nothing else while it "
+        "checks and encodes a passage (a few ms). 0: always a worker thread.",
     )
 
     # Concurrency and timeouts (README "Limits and timeouts").
