@@ -449,11 +449,10 @@ def parse_step_ms(bodies: list[bytes]) -> tuple[float, float]:
 
 @dataclass(frozen=True)
 class Floor:
-    """Per passage, ms: this process's CPU, its PostgreSQL backend's CPU, and wall time."""
+    """Per passage, ms: this process's CPU and its PostgreSQL backend's."""
 
     cpu_ms: float
     backend_cpu_ms: float
-    wall_ms: float
 
 
 def base64_decode_us(repeats: int = 2000) -> tuple[float, float]:
@@ -479,8 +478,9 @@ class FloorRunner:
 
     The floor the issue states, "parse + validate + encode + insert": the server's CPU per
     passage over it is what HTTP, the middleware and the event loop add. Beside it, the CPU of
-    the one PostgreSQL backend serving it, and the wall time (their sum less the wall time is
-    what waiting on the commit costs).
+    the one PostgreSQL backend serving it. Its insert is the blocking one without a session
+    (`ingestion.ingest_new_passage`), the leanest the service has; the server's event loop awaits
+    the same statement instead.
     """
 
     def __init__(self, database_url: str, label: str, encoding: str = "json") -> None:
@@ -507,17 +507,12 @@ class FloorRunner:
 
     def measure(self, n: int) -> Floor:
         bodies = self._bodies(n)
-        backend_before, started, wall_started = (
-            _process_cpu_s(self.backend_pid),
-            time.process_time(),
-            time.perf_counter(),
-        )
+        backend_before, started = _process_cpu_s(self.backend_pid), time.process_time()
         for raw in bodies:
             self._ingest(raw)
         return Floor(
             cpu_ms=1e3 * (time.process_time() - started) / n,
             backend_cpu_ms=1e3 * (_process_cpu_s(self.backend_pid) - backend_before) / n,
-            wall_ms=1e3 * (time.perf_counter() - wall_started) / n,
         )
 
     def close(self) -> None:
@@ -560,7 +555,9 @@ def interleaved_ratios(
                 row[("server", encoding)] = 1e3 * (server.cpu_s() - before) / n
                 if statuses != {202: n}:
                     raise RuntimeError(f"ratios, {encoding}: unexpected statuses {statuses}")
-                row[("floor", encoding)] = floors[encoding].measure(n).cpu_ms
+                measured = floors[encoding].measure(n)
+                row[("floor", encoding)] = measured.cpu_ms
+                row[("floor backend", encoding)] = measured.backend_cpu_ms
             results.append(row)
         return results
     finally:
@@ -572,7 +569,7 @@ def interleaved_ratios(
 def print_ratios(results: list[dict[tuple[str, str], float]], n: int, concurrency: int) -> None:
     def line(label: str, values: list[float], target: str = "") -> None:
         shown = " ".join(f"{v:.2f}" for v in values)
-        print(f"  {label:<44}{statistics.median(values):>7.2f}   {shown}{target}")
+        print(f"  {label:<50}{statistics.median(values):>7.2f}   {shown}{target}")
 
     print(
         f"server / floor and f32le-base64 / JSON: {len(results)} rounds, each {n} passages of each "
@@ -584,6 +581,10 @@ def print_ratios(results: list[dict[tuple[str, str], float]], n: int, concurrenc
         floor = [row[("floor", encoding)] for row in results]
         line(f"{encoding}: server CPU ms/passage", server)
         line(f"{encoding}: floor CPU ms/passage", floor)
+        line(
+            f"{encoding}: floor's PostgreSQL CPU ms/passage",
+            [row[("floor backend", encoding)] for row in results],
+        )
         line(
             f"{encoding}: server / floor",
             [a / b for a, b in zip(server, floor, strict=True)],
