@@ -43,6 +43,8 @@ from app.services.passage_input import (
     PassageInput,
     canonical_digest,
     cross_field_errors,
+    float64_digest,
+    narrowest_exact,
     no_response_errors,
     vendor_scalars,
 )
@@ -70,6 +72,9 @@ class PreparedPassage:
     traces_f32 : bytes
         float32 little-endian, row-major, shape (len(sensor_codes), n_samples), microstrain.
     n_samples : int
+    values_are_float32 : bool
+        Every value as sent is a float32 value: `traces_f32` holds them exactly, and
+        `body_sha256` hashed them as float32 (`canonical_digest`).
     """
 
     body: PassageInput
@@ -78,6 +83,17 @@ class PreparedPassage:
     missing_sensors: tuple[str, ...]
     traces_f32: bytes
     n_samples: int
+    values_are_float32: bool = False
+
+    def fingerprint_matches(self, stored_sha256: str) -> bool:
+        """Whether a stored passage's fingerprint is this body's: today's, or the float64 form
+        of rows stored before float32 values were hashed as such (`float64_digest`)."""
+        if stored_sha256 == self.body_sha256:
+            return True
+        if not self.values_are_float32:
+            return False  # its values were hashed as float64 already: the two forms agree
+        traces = np.frombuffer(self.traces_f32, dtype="<f4").reshape(len(self.sensor_codes), self.n_samples)
+        return stored_sha256 == float64_digest(self.body, self.sensor_codes, traces)
 
 
 @dataclass(frozen=True)
@@ -108,29 +124,27 @@ def prepare_passage(
         raise InvalidInput(detail, errors=errors)
     present = tuple(code for code in registered if code in body.strain_microstrain)
     rows = [body.strain_microstrain[code] for code in present]
-    n_samples = len(rows[0])
-    traces: np.ndarray | None = None
     if isinstance(rows[0], np.ndarray):  # the API hands traces over as arrays
-        stacked = np.stack(rows)
-        if stacked.dtype == TRACE_DTYPE:  # f32le-base64: stored as sent, widened for the digest
-            traces = stacked
-        strain_f64 = stacked.astype(np.float64, copy=False)
+        strain = np.stack(rows)  # float64 from JSON, float32 from f32le-base64: each value as sent
     else:
         # fromiter over the chained rows is ~25 % faster than np.array on a list of lists.
-        strain_f64 = np.fromiter(
+        n_samples = len(rows[0])
+        strain = np.fromiter(
             itertools.chain.from_iterable(rows), dtype=np.float64, count=len(rows) * n_samples
         ).reshape(len(rows), n_samples)
-    if errors := no_response_errors(strain_f64):
+    if errors := no_response_errors(strain):
         raise InvalidInput("The passage recorded no strain; see 'errors'.", errors=errors)
-    if traces is None:  # Values are bounded (|strain| <= 1e6) by the schema: no float32 overflow.
-        traces = strain_f64.astype(TRACE_DTYPE)
+    values = narrowest_exact(strain)
+    # Values are bounded (|strain| <= 1e6) by the schema: no float32 overflow.
+    traces = values if values.dtype == TRACE_DTYPE else values.astype(TRACE_DTYPE)
     return PreparedPassage(
         body=body,
-        body_sha256=canonical_digest(body, present, strain_f64),
+        body_sha256=canonical_digest(body, present, values),
         sensor_codes=present,
         missing_sensors=tuple(code for code in registered if code not in body.strain_microstrain),
         traces_f32=traces.tobytes(order="C"),
         n_samples=int(traces.shape[1]),
+        values_are_float32=values.dtype == TRACE_DTYPE,
     )
 
 
@@ -172,7 +186,7 @@ def _passage_values(bridge_id: int, prepared: PreparedPassage, now: datetime) ->
 
 
 def _replay(existing: Passage, prepared: PreparedPassage) -> IngestOutcome:
-    if existing.body_sha256 == prepared.body_sha256:
+    if prepared.fingerprint_matches(existing.body_sha256):
         return IngestOutcome(passage=existing, created=False)
     raise Conflict(
         f"Passage {existing.vendor_passage_id!r} was already received with a different body "

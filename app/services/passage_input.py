@@ -71,37 +71,66 @@ def vendor_scalars(body: PassageInput) -> dict[str, Any]:
     return values
 
 
-def canonical_digest(body: PassageInput, sensor_codes: Sequence[str], strain_f64: np.ndarray) -> str:
+def canonical_digest(body: PassageInput, sensor_codes: Sequence[str], strain: np.ndarray) -> str:
     """SHA-256 (hex) of the validated body in canonical form.
 
-    The scalar fields go in as JSON with sorted keys (time in UTC, defaults filled in), then
-    each trace as its code and its float64 values exactly as parsed, in the bridge's sensor
-    order, so neither key order nor number spelling (``22`` or ``22.0``) changes the digest.
+    The scalar fields go in as JSON with sorted keys (time in UTC, defaults filled in), then the
+    traces' values exactly as parsed, in the bridge's sensor order, so neither key order nor
+    number spelling (``22`` or ``22.0``) changes the digest.
 
-    The trace encoding (``strain_encoding``) is not hashed, only the float64 values: a
-    ``f32le-base64`` trace's float32 values widen to float64 exactly, and a JSON number is
-    parsed to the nearest float64. The two bodies therefore digest equal exactly when every
-    JSON number is itself a float32 value, e.g. written as ``repr(float(np.float32(x)))``
-    (``0.1`` in JSON is the double nearest 0.1, not the float32 nearest it, so it digests
-    differently from a base64 trace holding ``np.float32(0.1)``: a vendor that switches
-    encoding between retries of the same passage gets 409 unless its JSON held float32 values).
+    The values are hashed in the narrowest form that holds them exactly (`narrowest_exact`):
+    as float32 when every one is a float32 value, else as float64. A ``f32le-base64`` trace is
+    always the former and is hashed as received, with no widening (hashing half the bytes was a
+    tenth of a compact ingestion's CPU); a JSON number is parsed to the nearest float64. The
+    trace encoding (``strain_encoding``) is not hashed, only the values, so the two bodies
+    digest equal exactly when every JSON number is itself a float32 value, e.g. written as
+    ``repr(float(np.float32(x)))`` (``0.1`` in JSON is the double nearest 0.1, not the float32
+    nearest it, so it digests differently from a base64 trace holding ``np.float32(0.1)``: a
+    vendor that switches encoding between retries of the same passage gets 409 unless its JSON
+    held float32 values). The byte count tells the two forms apart, since the sensor codes and
+    ``n_samples`` are hashed.
 
     Parameters
     ----------
     body : PassageInput
     sensor_codes : sequence of str
-        Codes present, in the bridge's order; the row order of `strain_f64`.
-    strain_f64 : ndarray, shape (n_sensors, n_samples), float64
+        Codes present, in the bridge's order; the row order of `strain`.
+    strain : ndarray, shape (n_sensors, n_samples), float32 or float64
     """
+    return _digest(body, sensor_codes, narrowest_exact(strain))
+
+
+def float64_digest(body: PassageInput, sensor_codes: Sequence[str], strain: np.ndarray) -> str:
+    """The fingerprint of passages stored before `canonical_digest` hashed float32 values as
+    such: the values always widened to float64. Differs from it only when every value is a
+    float32 value; a retry of such a passage is recognised by it."""
+    return _digest(body, sensor_codes, np.asarray(strain, dtype="<f8"))
+
+
+def narrowest_exact(strain: np.ndarray) -> np.ndarray:
+    """`strain` as little-endian float32 when that holds every value exactly, else float64."""
+    if strain.dtype == np.float32:
+        return strain.astype("<f4", copy=False)
+    # The first trace decides most JSON bodies (decimal readings are rarely float32 values)
+    # before the whole array is narrowed.
+    first = strain[:1]
+    if strain.size and np.array_equal(first.astype("<f4"), first):
+        narrow = strain.astype("<f4")
+        if np.array_equal(narrow, strain):
+            return narrow
+    return strain.astype("<f8", copy=False)
+
+
+def _digest(body: PassageInput, sensor_codes: Sequence[str], values: np.ndarray) -> str:
     scalars = {
         **vendor_scalars(body),
         "passage_id": body.passage_id,
         "measured_at": body.measured_at.astimezone(UTC),
         "sensor_codes": list(sensor_codes),
-        "n_samples": int(strain_f64.shape[1]),
+        "n_samples": int(values.shape[1]),
     }
     digest = hashlib.sha256(orjson.dumps(scalars, option=orjson.OPT_SORT_KEYS))
-    digest.update(np.ascontiguousarray(strain_f64, dtype="<f8").data)  # hashed in place, not copied
+    digest.update(np.ascontiguousarray(values).data)  # hashed in place, not copied
     return digest.hexdigest()
 
 
@@ -223,7 +252,7 @@ def trace_errors(
     return errors
 
 
-def no_response_errors(strain_f64: np.ndarray) -> list[dict[str, Any]]:
+def no_response_errors(strain: np.ndarray) -> list[dict[str, Any]]:
     """An error when every trace is constant (all zero, or each stuck at one value).
 
     Such a passage recorded no strain at all: it can have no DAF and no f1, now or on any
@@ -233,11 +262,13 @@ def no_response_errors(strain_f64: np.ndarray) -> list[dict[str, Any]]:
 
     Parameters
     ----------
-    strain_f64 : ndarray, shape (n_sensors, n_samples), float64
+    strain : ndarray, shape (n_sensors, n_samples), float32 or float64
+        In either precision the range of a trace is 0 exactly when it is constant (the
+        difference of two unequal finite floats is never 0, gradual underflow sees to that).
     """
-    if strain_f64.size == 0 or np.ptp(strain_f64, axis=1).any():
+    if strain.size == 0 or np.ptp(strain, axis=1).any():
         return []
-    what = "all zero" if not strain_f64.any() else "each constant"
+    what = "all zero" if not strain.any() else "each constant"
     return [
         field_error(
             ["body", "strain_microstrain"],

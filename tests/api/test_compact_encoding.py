@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import base64
 import gzip
+import hashlib
 import json
 import tracemalloc
 import zlib
@@ -15,11 +16,18 @@ import orjson
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from sqlalchemy import create_engine, update
 
 from app.api.body_limit import INFLATE_CHUNK_BYTES, BodyLimitMiddleware
 from app.api.schemas.json_body import parse_passage_json
 from app.api.schemas.passages import decode_f32le_base64, validate_passage
-from app.services.passage_input import canonical_digest
+from app.db.models import Passage
+from app.services.passage_input import (
+    VENDOR_SCALAR_FIELDS,
+    canonical_digest,
+    float64_digest,
+    narrowest_exact,
+)
 from tests.api.conftest import ClientFactory
 from tests.api.helpers import MEASURED_AT, count_rows, stored_trace
 from tests.synthetic import bridge_body, passage_body
@@ -126,6 +134,62 @@ def test_digest_equal_for_float32_numbers_in_either_encoding() -> None:
     assert digest_of(b64) == digest_of(exact_json)
     # The original decimals are not float32 values: a different digest, as documented.
     assert digest_of(orjson.dumps(body)) != digest_of(b64)
+
+
+def test_digest_hashes_float32_values_as_float32_and_other_values_as_float64() -> None:
+    # The documented definition, by hand: SHA-256 of the sorted scalar JSON, then the values'
+    # bytes, 4 a value when every one is a float32 value, else 8.
+    body = passage_body("def", MEASURED_AT, 20.0, n_samples=50, decimals=9)
+    exact = validate_passage(as_float32_json(body))
+    decimal = validate_passage(body)
+    present = [c for c in CODES if c in exact.strain_microstrain]
+    for passage, dtype in ((exact, "<f4"), (decimal, "<f8")):
+        strain = np.vstack([passage.strain_microstrain[c] for c in present])
+        scalars = {
+            **{name: getattr(passage, name) for name in VENDOR_SCALAR_FIELDS},
+            "passage_id": passage.passage_id,
+            "measured_at": passage.measured_at,
+            "sensor_codes": present,
+            "n_samples": 50,
+        }
+        expected = hashlib.sha256(orjson.dumps(scalars, option=orjson.OPT_SORT_KEYS))
+        expected.update(strain.astype(dtype).tobytes())
+        assert canonical_digest(passage, present, strain) == expected.hexdigest()
+    # One value off float32 in the last trace (the first trace alone does not decide).
+    strain = np.vstack([exact.strain_microstrain[c] for c in present])
+    strain[-1, -1] += 1e-12
+    assert narrowest_exact(strain).dtype == np.float64
+    assert narrowest_exact(strain[:, :-1]).dtype == np.float32
+
+
+def test_a_row_fingerprinted_as_float64_before_is_recognised_on_retry(
+    make_client: ClientFactory, database_url: str
+) -> None:
+    # Rows stored before float32 values were hashed as such carry their float64 digest.
+    client = make_client()
+    bridge = client.post("/v1/bridges", json=bridge_body()).json()
+    path = f"/v1/bridges/{bridge['id']}/passages"
+    body = as_base64(passage_body("old", MEASURED_AT, 20.0, decimals=9))
+    first = client.post(path, content=orjson.dumps(body), headers=JSON)
+    assert first.status_code == 202, first.text
+    passage = validate_passage(parse_passage_json(orjson.dumps(body)))
+    strain = np.vstack([passage.strain_microstrain[c] for c in CODES])
+    engine = create_engine(database_url)
+    try:
+        with engine.begin() as connection:
+            connection.execute(
+                update(Passage)
+                .where(Passage.id == first.json()["id"])
+                .values(body_sha256=float64_digest(passage, CODES, strain))
+            )
+    finally:
+        engine.dispose()
+    retry = client.post(path, content=orjson.dumps(body), headers=JSON)
+    assert retry.status_code == 200, retry.text
+    assert retry.json()["id"] == first.json()["id"]
+    changed = as_base64(passage_body("old", MEASURED_AT, 21.0, decimals=9))
+    assert client.post(path, content=orjson.dumps(changed), headers=JSON).status_code == 409
+    assert count_rows(database_url) == (1, 1)
 
 
 def test_base64_passage_is_stored_and_a_json_retry_of_the_same_numbers_is_200(
