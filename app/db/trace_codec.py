@@ -209,11 +209,16 @@ def encode_traces(
         zigzag = _zigzag_deltas_64(x, step)
     largest = int(zigzag.max()) if zigzag.size else 0
     width = next(w for w in _WIDTHS if largest < 1 << (8 * w))
-    # Header and byte planes written into one buffer: the planes' transposed copy is the only one.
+    # Header and byte planes written into one buffer. Plane k is the values shifted right by k
+    # bytes, truncated to uint8 on assignment: contiguous passes, at half the time of gathering
+    # each value's bytes through a transposed view.
     buffer = np.empty(_HEADER.size + zigzag.size * width, dtype=np.uint8)
     _HEADER.pack_into(buffer.data, 0, width, x.shape[0], x.shape[1])
     planes = buffer[_HEADER.size :].reshape(width, zigzag.size)
-    planes[...] = zigzag.astype(f"<u{width}").view(np.uint8).reshape(-1, width).T
+    values = zigzag.reshape(-1)
+    planes[0] = values
+    for byte in range(1, width):
+        planes[byte] = values >> (8 * byte)
     return EncodedTraces(Q_DELTA_ZSTD_V1, step, _compressor(zstd_level).compress(buffer.data))
 
 
