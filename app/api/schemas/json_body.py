@@ -209,8 +209,8 @@ def _parse_with_split_traces(
     `items_of` names the objects of the parsed rest that may hold traces (the root, or the
     batch's items); each split-out object must come back as one of theirs, in byte order.
     """
-    n_keys = body.count(_STRAIN_KEY)
-    if n_keys == 0:
+    key_at = body.find(_STRAIN_KEY)
+    if key_at < 0:
         return None
     # A marker no body can hold by chance: a client cannot make its own text pass for traces.
     marker = secrets.token_hex(16)
@@ -219,7 +219,6 @@ def _parse_with_split_traces(
     view = memoryview(body)
     try:
         position = 0
-        key_at = body.find(_STRAIN_KEY)
         while key_at >= 0:
             found = _traces_after_key(body, view, key_at + len(_STRAIN_KEY))
             if found is None:
@@ -232,7 +231,9 @@ def _parse_with_split_traces(
         segments.append(bytes(view[position:]))
     finally:
         view.release()
-    if len(split) != n_keys:
+    # Counted once the traces are split, not first: base64 traces (strings) end the split at
+    # their first member, and a body holding them needs no scan past its key.
+    if len(split) != body.count(_STRAIN_KEY):
         return None  # a key inside a traces object: rare, left to the whole parse
     try:
         rest = orjson.loads(b"".join(segments))
