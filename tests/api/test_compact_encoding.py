@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from sqlalchemy import create_engine, update
 
 from app.api.body_limit import INFLATE_CHUNK_BYTES, BodyLimitMiddleware
+from app.api.schemas import passages as passage_schemas
 from app.api.schemas.json_body import parse_passage_json
 from app.api.schemas.passages import decode_f32le_base64, validate_passage
 from app.db.models import Passage
@@ -240,6 +241,30 @@ def test_bad_base64_traces_are_422_naming_the_trace(
     response = client.post(f"/v1/bridges/{bridge['id']}/passages", content=orjson.dumps(body), headers=JSON)
     assert response.status_code == 422, response.text
     assert kind in {e["type"] for e in response.json()["errors"]}, response.json()["errors"]
+
+
+@pytest.mark.parametrize("joint_check_max_samples", [1 << 18, 0])  # all traces at once; one by one
+def test_every_bad_trace_is_named_in_trace_order(
+    monkeypatch: pytest.MonkeyPatch, joint_check_max_samples: int
+) -> None:
+    monkeypatch.setattr(passage_schemas, "_JOINT_CHECK_MAX_SAMPLES", joint_check_max_samples)
+    strain = {
+        "A1": f32_b64([1.0, 2e6, 3.0]),
+        "A2": "not base64!",
+        "A3": f32_b64([1.0, 2.0, 3.0]),
+        "B1": f32_b64([np.inf, 1.0, 1.0]),
+        "B2": f32_b64([0.0, 0.0, -2e6]),
+        "B3": f32_b64([4.0, 5.0, 6.0]),
+    }
+    arrays, errors = passage_schemas.traces_as_arrays(strain, "f32le-base64")
+    assert [(e["loc"][2:], e["type"]) for e in errors] == [
+        (["A1", 1], "less_than_equal"),
+        (["A2"], "base64_f32le"),
+        (["B1", 0], "finite_number"),
+        (["B2", 2], "greater_than_equal"),
+    ]
+    assert list(arrays) == ["A3", "B3"]
+    np.testing.assert_array_equal(arrays["B3"], [4.0, 5.0, 6.0])
 
 
 def test_too_many_base64_samples_are_refused_before_decoding(make_client: ClientFactory) -> None:

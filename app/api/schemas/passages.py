@@ -334,6 +334,8 @@ def traces_as_arrays(
     """
     arrays: dict[str, np.ndarray] = {}
     errors: list[dict[str, Any]] = []
+    # Decoded traces whose values are still to check: (code, loc, where its error goes).
+    unchecked: list[tuple[str, list[Any], int]] = []
     for code, series in list(strain.items()):
         loc = [*_TRACES_LOC, _loc_code(code)]
         if not isinstance(code, str) or not _CODE.match(code):
@@ -348,31 +350,49 @@ def traces_as_arrays(
         if array is None:
             continue
         strain[code] = array  # the list goes now, not after every trace is converted
-        if _finite_within_bound(array):
-            arrays[code] = array
-            continue
-        finite = np.isfinite(array)  # only a base64 trace can hold a NaN or an infinity
-        if not finite.all():
-            index = int(np.flatnonzero(~finite)[0])
-            errors.append(field_error([*loc, index], "Input should be a finite number", "finite_number"))
-            continue
-        beyond = np.flatnonzero(np.abs(array) > MAX_ABS_STRAIN_MICROSTRAIN)
-        if beyond.size:
-            index = int(beyond[0])
-            if array[index] > 0:
-                kind, msg = (
-                    "less_than_equal",
-                    f"Input should be less than or equal to {MAX_ABS_STRAIN_MICROSTRAIN}",
-                )
-            else:
-                kind, msg = (
-                    "greater_than_equal",
-                    f"Input should be greater than or equal to {-MAX_ABS_STRAIN_MICROSTRAIN}",
-                )
-            errors.append(field_error([*loc, index], msg, kind))
-            continue
         arrays[code] = array
+        unchecked.append((code, loc, len(errors)))
+    if _values_all_valid([arrays[code] for code, _, _ in unchecked]):
+        return arrays, errors
+    for code, loc, position in reversed(unchecked):  # reversed: the earlier positions hold
+        error = _value_error(arrays[code], loc)
+        if error is not None:
+            errors.insert(position, error)
+            del arrays[code]
     return arrays, errors
+
+
+#: Traces of at most this many samples in all are checked as one array (a copy of them): two
+#: reductions instead of two a trace, whose call overhead was most of a small trace's check.
+_JOINT_CHECK_MAX_SAMPLES = 1 << 18
+
+
+def _values_all_valid(traces: list[np.ndarray]) -> bool:
+    if sum(map(len, traces)) <= _JOINT_CHECK_MAX_SAMPLES:
+        return _finite_within_bound(np.concatenate(traces)) if traces else True
+    return all(map(_finite_within_bound, traces))
+
+
+def _value_error(array: np.ndarray, loc: list[Any]) -> dict[str, Any] | None:
+    """The error naming a trace's first non-finite or out-of-bound sample, or None."""
+    if _finite_within_bound(array):
+        return None
+    finite = np.isfinite(array)  # only a base64 trace can hold a NaN or an infinity
+    if not finite.all():
+        index = int(np.flatnonzero(~finite)[0])
+        return field_error([*loc, index], "Input should be a finite number", "finite_number")
+    index = int(np.flatnonzero(np.abs(array) > MAX_ABS_STRAIN_MICROSTRAIN)[0])
+    if array[index] > 0:
+        return field_error(
+            [*loc, index],
+            f"Input should be less than or equal to {MAX_ABS_STRAIN_MICROSTRAIN}",
+            "less_than_equal",
+        )
+    return field_error(
+        [*loc, index],
+        f"Input should be greater than or equal to {-MAX_ABS_STRAIN_MICROSTRAIN}",
+        "greater_than_equal",
+    )
 
 
 def validate_passage(obj: Any) -> PassageInput:
