@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import gc
 import multiprocessing
 import os
 import signal
@@ -72,6 +73,28 @@ def run_embedded_worker(settings: Settings, stop: Any, parent_pid: int) -> None:
         engine.dispose()
 
 
+def freeze_startup_objects() -> bool:
+    """Take the objects alive now out of the cyclic garbage collector, once per process;
+    whether this call did.
+
+    A started app holds about 200,000 objects the collector tracks (routes, models, the OpenAPI
+    schema, SQLAlchemy's mappers, imported modules), alive as long as the process. A full
+    collection traversed them all: 90 ms of CPU (`bench/bench_gc.py`), during which the event
+    loop answers nothing; the collector starts one by itself whenever the objects that survived
+    its younger generations reach a quarter of the old ones (one came within the first 1,000
+    passages after start-up). ``gc.freeze`` moves them to a permanent generation the collector
+    skips (the standard library's remedy for this case); a collection first frees what start-up
+    left as garbage. Objects reachable only from frozen ones in a cycle are never freed, hence
+    once per process: the first app's start-up objects, not those of later apps in one process
+    (tests).
+    """
+    if gc.get_freeze_count():
+        return False
+    gc.collect()
+    gc.freeze()
+    return True
+
+
 def lower_own_priority(increment: int) -> int:
     """Raise this process's nice value by `increment` (all its threads); return the new value.
 
@@ -137,6 +160,7 @@ def create_app(settings: Settings | None = None, *, run_worker: bool = False) ->
         if writer is not None:
             await writer.open()
             app.state.passage_writer = writer
+        freeze_startup_objects()
         try:
             yield
         finally:
