@@ -527,7 +527,8 @@ def interleaved_ratios(
 
     The two sides of each ratio (server / floor, f32le-base64 / JSON) are taken seconds apart in
     every round, so a drift of the machine's speed (this one's moves by up to ~1.8x within
-    minutes) falls on both; measured minutes apart, one drift decided the ratio.
+    minutes) falls on both; measured minutes apart, one drift decided the ratio. An even number
+    of rounds lets each encoding go first equally often.
     """
     server = Server(database_url)
     floors = {encoding: FloorRunner(database_url, f"ratio-{encoding}", encoding) for encoding in ENCODINGS}
@@ -546,7 +547,11 @@ def interleaved_ratios(
         results = []
         for round_ in range(rounds):
             row: dict[tuple[str, str], float] = {}
-            for encoding in ENCODINGS:
+            # The server phases first, then the floors: a floor phase (this process, CPU-bound)
+            # left the server's caches cold for the phase after it, and the cheaper encoding's
+            # phase felt it most. Which encoding goes first alternates by round.
+            order = ENCODINGS if round_ % 2 == 0 else ENCODINGS[::-1]
+            for encoding in order:
                 bodies = build_bodies(n, f"ratio-{encoding}-{round_}", encoding)
                 before = server.cpu_s()
                 _wall, _latencies, statuses = asyncio.run(
@@ -555,6 +560,7 @@ def interleaved_ratios(
                 row[("server", encoding)] = 1e3 * (server.cpu_s() - before) / n
                 if statuses != {202: n}:
                     raise RuntimeError(f"ratios, {encoding}: unexpected statuses {statuses}")
+            for encoding in order:
                 measured = floors[encoding].measure(n)
                 row[("floor", encoding)] = measured.cpu_ms
                 row[("floor backend", encoding)] = measured.backend_cpu_ms
@@ -745,10 +751,15 @@ def main() -> None:
         "--rounds", type=int, default=3, help="alternating rounds of --baseline-rev or --event-loop-ab"
     )
     parser.add_argument(
-        "--ratio-rounds", type=int, default=5, help="rounds of the server / floor and encoding ratios"
+        "--ratio-rounds", type=int, default=6, help="rounds of the server / floor and encoding ratios"
     )
     parser.add_argument(
-        "--ratio-passages", type=int, default=120, help="passages of each encoding and side a ratio round"
+        "--ratio-passages",
+        type=int,
+        # 300, not 120: Linux counts a process's CPU in 10 ms ticks, so 120 compact passages
+        # (~200 ms) read within +-5 %, and a ratio of two such readings within +-10 %.
+        default=300,
+        help="passages of each encoding and side a ratio round",
     )
     args = parser.parse_args()
     if args.event_loop_ab:
