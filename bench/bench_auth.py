@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import os
 import statistics
 import sys
@@ -45,13 +46,45 @@ async def time_requests(app, path: str, headers: dict[str, str], n: int) -> list
         for _ in range(50):  # warm-up
             await client.get(path, headers=headers)
         for _ in range(n):
-            started = time.perf_counter()
-            response = await client.get(path, headers=headers)
-            samples.append(1e3 * (time.perf_counter() - started))
-            assert response.status_code == (401 if "shm_00000000" in str(headers) else 200), (
-                response.status_code
-            )
+            samples.append(await _timed_get(client, path, headers))
     return samples
+
+
+async def time_alternating(
+    sides: dict[str, tuple[object, dict[str, str]]], path: str, n: int
+) -> dict[str, list[float]]:
+    """`n` requests of each side, ms, one of each in turn (the order alternating).
+
+    The machine's speed drifts by up to ~2x within minutes, against a difference of a few
+    percent of a request: alternating blocks of 500 requests read -0.25 to +0.26 ms. Request by
+    request, a drift falls on both sides alike.
+    """
+    async with contextlib.AsyncExitStack() as stack:
+        clients = {}
+        for name, (app, headers) in sides.items():
+            transport = httpx.ASGITransport(app=app)  # type: ignore[arg-type]
+            client = await stack.enter_async_context(
+                httpx.AsyncClient(transport=transport, base_url="http://bench")
+            )
+            for _ in range(50):  # warm-up
+                await client.get(path, headers=headers)
+            clients[name] = (client, headers)
+        samples: dict[str, list[float]] = {name: [] for name in sides}
+        order = list(clients)
+        for _ in range(n):
+            for name in order:
+                client, headers = clients[name]
+                samples[name].append(await _timed_get(client, path, headers))
+            order.reverse()  # neither side always follows the other
+    return samples
+
+
+async def _timed_get(client: httpx.AsyncClient, path: str, headers: dict[str, str]) -> float:
+    started = time.perf_counter()
+    response = await client.get(path, headers=headers)
+    elapsed_ms = 1e3 * (time.perf_counter() - started)
+    assert response.status_code == (401 if "shm_00000000" in str(headers) else 200), response.status_code
+    return elapsed_ms
 
 
 def main() -> None:
@@ -105,10 +138,9 @@ def main() -> None:
         auth = {"Authorization": f"Bearer {token}"}
 
         async def run() -> dict[str, list[float]]:
-            results: dict[str, list[float]] = {"open": [], "keyed": []}
-            for _ in range(4):  # alternate, so load drifts hit both alike
-                results["open"] += await time_requests(open_app, path, {}, args.requests // 4)
-                results["keyed"] += await time_requests(keyed_app, path, auth, args.requests // 4)
+            results = await time_alternating(
+                {"open": (open_app, {}), "keyed": (keyed_app, auth)}, path, args.requests
+            )
             keyed_app.state.access.cache.clear()
             results["first request of a key (cache miss)"] = await time_requests(keyed_app, path, auth, 1)
             results["wrong key (401)"] = await time_requests(
