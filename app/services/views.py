@@ -333,11 +333,7 @@ def _page_of(windows: StoredWindows, query: _PageQuery) -> tuple[list[WindowView
 
 def _read_page_once(session: Session, query: _PageQuery) -> tuple[list[WindowView], datetime | None]:
     """The page in one statement, nothing kept (SQLite: no row versions to key views by)."""
-    rows = query.rows
-    windows = windows_between(
-        session, rows.bridge_id, rows.start, rows.end, rows.limit, from_start=rows.from_start
-    )
-    return _page_of(windows, query)
+    return _page_of(windows_between(session, query.rows), query)
 
 
 def _cached_window_views(

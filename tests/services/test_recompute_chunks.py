@@ -16,7 +16,7 @@ from sqlalchemy import insert, text
 
 from app.db.engine import build_engine, session_factory, unit_of_work
 from app.db.models import Baseline, Bridge, DamageWindow, WindowAccumulator
-from app.db.repositories.windows import StoredWindows, windows_between
+from app.db.repositories.windows import StoredWindows, WindowRange, windows_between
 from app.services import damage_index
 from app.services.baselines import activate_baseline
 from tests.factories import add_active_baseline, make_bridge
@@ -96,7 +96,7 @@ def _activated(factory, bridge_id: int) -> StoredWindows:  # type: ignore[no-unt
                 session.execute(text(f"SET LOCAL {setting}"))
         bridge = session.get(Bridge, bridge_id)
         activate_baseline(session, bridge, session.get(Baseline, bridge.active_baseline_id), T0)
-        stored = windows_between(session, bridge_id, None, None, 1000)
+        stored = windows_between(session, WindowRange(bridge_id, None, None, 1000))
         # A refresh of every window returns each one's DI, whatever order the chunks came in.
         returned = damage_index.refresh_windows(session, bridge, None, T0)
         assert returned == dict(zip(stored.window_start, stored.di_percent, strict=True))

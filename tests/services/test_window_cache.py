@@ -56,7 +56,7 @@ def _load(session: Session) -> int:
 
 def _fresh_views(session: Session, bridge_id: int, limit: int) -> list[views.WindowView]:
     """The page's views read in one statement, without the cache."""
-    return views.window_views(windows_between(session, bridge_id, None, None, limit), None)
+    return views.window_views(windows_between(session, WindowRange(bridge_id, None, None, limit)), None)
 
 
 @pytest.fixture

@@ -19,7 +19,7 @@ from app.analysis.f1 import REASON_TAIL_TOO_SHORT, aggregate_f1
 from app.config import Settings
 from app.db.engine import unit_of_work
 from app.db.models import Bridge, DamageWindow, Passage
-from app.db.repositories.windows import windows_between
+from app.db.repositories.windows import WindowRange, windows_between
 from app.services.views import WindowView, window_views
 from app.worker.loop import Worker
 from app.worker.reprocess import reprocess_bridge
@@ -126,7 +126,7 @@ def test_a_passage_without_a_tail_stores_no_f1_and_its_reason(factory, database_
 
 def _windows(session: Session, bridge_id: int) -> dict[datetime, WindowView]:
     """The windows as the API shows them (f1 derived from the stored sums)."""
-    rows = windows_between(session, bridge_id, None, None, limit=10_000)
+    rows = windows_between(session, WindowRange(bridge_id, None, None, 10_000))
     return {view["window_start"]: view for view in window_views(rows, damage_score_threshold=None)}
 
 

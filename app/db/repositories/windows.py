@@ -721,23 +721,15 @@ class WindowRange:
     from_start: bool = False
 
 
-def windows_between(
-    session: Session,
-    bridge_id: int,
-    start: datetime | None,
-    end: datetime | None,
-    limit: int,
-    *,
-    from_start: bool = False,
-) -> StoredWindows:
-    """Windows overlapping [start, end) by start; with ``from_start``, those starting at or after ``start``.
+def windows_between(session: Session, rows: WindowRange) -> StoredWindows:
+    """The range's windows (`WindowRange`: overlapping [start, end) by start, or with
+    ``from_start`` starting at or after ``start``), oldest first.
 
     The columns a view needs, not ORM objects: a page is up to a year of windows, and
     building and tracking an ORM object per row was half the cost of GET damage-index.
     On PostgreSQL the rows come in the binary protocol straight from the driver: SQLAlchemy's
     per-value result processing and the text protocol's parsing were half of what was left.
     """
-    rows = WindowRange(bridge_id, start, end, limit, from_start)
     return _stored_windows(_range_rows(session, _windows_statement, rows))
 
 
