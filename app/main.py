@@ -81,8 +81,8 @@ def freeze_startup_objects() -> bool:
     schema, SQLAlchemy's mappers, imported modules), alive as long as the process. A full
     collection traversed them all: 90 ms of CPU (`bench/bench_gc.py`), during which the event
     loop answers nothing; the collector starts one by itself whenever the objects that survived
-    its younger generations reach a quarter of the old ones (one came within the first 1,000
-    passages after start-up). ``gc.freeze`` moves them to a permanent generation the collector
+    its younger generations reach a quarter of the old ones, which the first passages after
+    start-up soon do. ``gc.freeze`` moves them to a permanent generation the collector
     skips (the standard library's remedy for this case); a collection first frees what start-up
     left as garbage. Objects reachable only from frozen ones in a cycle are never freed, hence
     once per process: the first app's start-up objects, not those of later apps in one process

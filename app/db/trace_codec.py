@@ -210,8 +210,8 @@ def encode_traces(
     largest = int(zigzag.max()) if zigzag.size else 0
     width = next(w for w in _WIDTHS if largest < 1 << (8 * w))
     # Header and byte planes written into one buffer. Plane k is the values shifted right by k
-    # bytes, truncated to uint8 on assignment: contiguous passes, at half the time of gathering
-    # each value's bytes through a transposed view.
+    # bytes, truncated to uint8 on assignment: contiguous passes, where gathering each value's
+    # bytes through a transposed view strode across memory.
     buffer = np.empty(_HEADER.size + zigzag.size * width, dtype=np.uint8)
     _HEADER.pack_into(buffer.data, 0, width, x.shape[0], x.shape[1])
     planes = buffer[_HEADER.size :].reshape(width, zigzag.size)

@@ -80,8 +80,8 @@ def canonical_digest(body: PassageInput, sensor_codes: Sequence[str], strain: np
 
     The values are hashed in the narrowest form that holds them exactly (`narrowest_exact`):
     as float32 when every one is a float32 value, else as float64. A ``f32le-base64`` trace is
-    always the former and is hashed as received, with no widening (hashing half the bytes was a
-    tenth of a compact ingestion's CPU); a JSON number is parsed to the nearest float64. The
+    always the former and is hashed as received, with no widening copy and half the bytes
+    (`bench/bench_ingest.py --baseline-rev`); a JSON number is parsed to the nearest float64. The
     trace encoding (``strain_encoding``) is not hashed, only the values, so the two bodies
     digest equal exactly when every JSON number is itself a float32 value, e.g. written as
     ``repr(float(np.float32(x)))`` (``0.1`` in JSON is the double nearest 0.1, not the float32
