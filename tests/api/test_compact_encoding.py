@@ -57,6 +57,12 @@ def as_float32_json(body: dict) -> dict:
     return {**body, "strain_microstrain": traces}
 
 
+def new_bridge_passages_path(client: Any) -> str:
+    """Register a bridge; its passages' URL."""
+    bridge = client.post("/v1/bridges", json=bridge_body()).json()
+    return f"/v1/bridges/{bridge['id']}/passages"
+
+
 def digest_of(raw: bytes) -> str:
     passage = validate_passage(parse_passage_json(raw))
     present = [c for c in CODES if c in passage.strain_microstrain]
@@ -168,8 +174,7 @@ def test_a_row_fingerprinted_as_float64_before_is_recognised_on_retry(
 ) -> None:
     # Rows stored before float32 values were hashed as such carry their float64 digest.
     client = make_client()
-    bridge = client.post("/v1/bridges", json=bridge_body()).json()
-    path = f"/v1/bridges/{bridge['id']}/passages"
+    path = new_bridge_passages_path(client)
     body = as_base64(passage_body("old", MEASURED_AT, 20.0, decimals=9))
     first = client.post(path, content=orjson.dumps(body), headers=JSON)
     assert first.status_code == 202, first.text
@@ -197,8 +202,7 @@ def test_base64_passage_is_stored_and_a_json_retry_of_the_same_numbers_is_200(
     make_client: ClientFactory, database_url: str
 ) -> None:
     client = make_client()
-    bridge = client.post("/v1/bridges", json=bridge_body()).json()
-    path = f"/v1/bridges/{bridge['id']}/passages"
+    path = new_bridge_passages_path(client)
     body = passage_body("enc", MEASURED_AT, 20.0, decimals=9)
     first = client.post(path, content=orjson.dumps(as_base64(body)), headers=JSON)
     assert first.status_code == 202, first.text
