@@ -12,7 +12,8 @@ first copy's transaction and then inserts nothing (PostgreSQL and SQLite both ha
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from datetime import datetime
 from typing import TYPE_CHECKING, Any, cast
 
@@ -164,12 +165,11 @@ def insert_passage_if_new(
         `WRITE_ENCODING`. Encoded before the insert, so a duplicate costs the encoding too
         (duplicates are retries, rare against new passages).
     """
-    strain = np.frombuffer(traces_f32, dtype="<f4").reshape(len(sensor_codes), -1)
-    trace = trace_columns(strain)
     connection = session.connection()
     if connection.dialect.name == "postgresql" and set(values) == _PASSAGE_VALUE_NAMES:
-        row = _insert_passage_with_trace_pg_once(connection, _pg_params(values, sensor_codes, trace))
+        row = _insert_passage_with_trace_pg_once(connection, values, sensor_codes, traces_f32)
         return None if row is None else int(row)
+    trace = trace_columns(_strain_of(traces_f32, sensor_codes))
     statement = _INSERT_PASSAGE[connection.dialect.name]
     passage_id = connection.execute(statement, values).scalar_one_or_none()
     if passage_id is None:
@@ -209,14 +209,8 @@ def insert_new_passage_autocommit(
     pooled = engine.raw_connection()
     driver = cast(psycopg.Connection[Any], pooled.driver_connection)
     try:
-        driver.autocommit = True
-        try:
+        with _autocommit_while_idle(driver, pooled.invalidate):
             row = driver.execute(compiled.string, bound, prepare=True).fetchone()
-        finally:
-            if driver.info.transaction_status == TransactionStatus.IDLE:
-                driver.autocommit = False
-            else:  # a broken connection: it must never go back to the pool in autocommit
-                pooled.invalidate()
     except psycopg.Error as exc:
         if isinstance(exc, psycopg.OperationalError):
             _drop_connections(engine, pooled, driver, exc)
@@ -283,9 +277,35 @@ def _new_passage_statement(
     """The passage-and-trace statement, compiled once, and its bound parameters."""
     if set(values) != _PASSAGE_VALUE_NAMES:
         raise ValueError(f"passage values must be exactly {sorted(_PASSAGE_VALUE_NAMES)}")
-    trace = trace_columns(np.frombuffer(traces_f32, dtype="<f4").reshape(len(sensor_codes), -1))
+    trace = trace_columns(_strain_of(traces_f32, sensor_codes))
     compiled = compiled_once(_INSERT_PASSAGE_WITH_TRACE_PG, dialect)
     return compiled, bound_params(compiled, _pg_params(values, sensor_codes, trace))
+
+
+def _strain_of(traces_f32: bytes, sensor_codes: Sequence[str]) -> NDArray[np.float32]:
+    return np.frombuffer(traces_f32, dtype="<f4").reshape(len(sensor_codes), -1)
+
+
+@contextmanager
+def _autocommit_while_idle(driver: Any, invalidate: Callable[[], None]) -> Iterator[None]:
+    """Run the block's one statement in autocommit when the connection has no transaction open.
+
+    For ONE statement that is the same atomic transaction without the ``BEGIN`` and ``COMMIT``
+    round trips, its commit done when it returns. Inside a transaction already begun, the block
+    runs in that one. A connection left inside a transaction (broken) must never go back to the
+    pool in autocommit: `invalidate` drops it.
+    """
+    own = driver is not None and driver.info.transaction_status == TransactionStatus.IDLE
+    if own:
+        driver.autocommit = True
+    try:
+        yield
+    finally:
+        if own:
+            if driver.info.transaction_status == TransactionStatus.IDLE:
+                driver.autocommit = False
+            else:
+                invalidate()
 
 
 def _drop_connections(engine: Engine, pooled: PoolProxiedConnection, driver: Any, exc: psycopg.Error) -> None:
@@ -298,8 +318,11 @@ def _drop_connections(engine: Engine, pooled: PoolProxiedConnection, driver: Any
         engine.dispose(close=False)  # a new pool; the old one's connections are dropped unused
 
 
-def _insert_passage_with_trace_pg_once(connection: Connection, params: dict[str, Any]) -> Any:
-    """Run the passage-and-trace statement; its first column (the new id) or None.
+def _insert_passage_with_trace_pg_once(
+    connection: Connection, values: dict[str, Any], sensor_codes: Sequence[str], traces_f32: bytes
+) -> Any:
+    """Run the passage-and-trace statement in the session's connection; its first column (the
+    new id) or None.
 
     Run as SQLAlchemy would run it (the same SQL, the columns' own bind processing, errors
     wrapped and broken connections invalidated by ``exec_driver_sql``), but compiled once rather
@@ -307,26 +330,13 @@ def _insert_passage_with_trace_pg_once(connection: Connection, params: dict[str,
 
     One round trip instead of three when the connection has no transaction open yet (the usual
     case: the route's unit of work holds nothing but this statement, which writes both rows): it
-    runs in autocommit, which for ONE statement is the same atomic transaction without the
-    ``BEGIN`` and ``COMMIT`` round trips (its commit is done when it returns, so before the
-    client is answered; the unit of work's commit then has nothing to send). Inside a
-    transaction already begun (a batch item's savepoint, a lookup before) it runs in that one.
-    Measured with `bench/bench_ingest.py` (see the commit).
+    runs in autocommit (`_autocommit_while_idle`; the unit of work's commit then has nothing to
+    send). Inside a transaction already begun (a batch item's savepoint, a lookup before) it runs
+    in that one. Measured with `bench/bench_ingest.py` (see the commit).
     """
-    compiled = compiled_once(_INSERT_PASSAGE_WITH_TRACE_PG, connection.dialect)
-    bound = bound_params(compiled, params)
-    driver = connection.connection.driver_connection
-    own = driver is not None and driver.info.transaction_status == TransactionStatus.IDLE
-    if own:
-        driver.autocommit = True  # type: ignore[union-attr]
-    try:
+    compiled, bound = _new_passage_statement(connection.dialect, values, sensor_codes, traces_f32)
+    with _autocommit_while_idle(connection.connection.driver_connection, connection.invalidate):
         return connection.exec_driver_sql(compiled.string, bound).scalar_one_or_none()
-    finally:
-        if own:
-            if driver.info.transaction_status == TransactionStatus.IDLE:  # type: ignore[union-attr]
-                driver.autocommit = False  # type: ignore[union-attr]
-            else:  # a broken connection: it must never go back to the pool in autocommit
-                connection.invalidate()
 
 
 def get_passage(session: Session, passage_id: int) -> Passage | None:
