@@ -36,16 +36,16 @@ from app.config import Settings
 from app.db.models import Passage
 from app.db.repositories import bridges as bridges_repo
 from app.db.repositories import passages as repo
-from app.db.repositories.passages import AsyncPassageWriter
+from app.db.repositories.passages import AsyncPassageWriter, can_insert_without_session
 from app.errors import Conflict, ExistingResource, InvalidInput, NotFound, ProblemError, field_error
 from app.services.bridges import require_bridge
 from app.services.passage_input import (
     PassageInput,
-    canonical_digest,
     cross_field_errors,
     float64_digest,
     narrowest_exact,
     no_response_errors,
+    values_digest,
     vendor_scalars,
 )
 
@@ -74,7 +74,7 @@ class PreparedPassage:
     n_samples : int
     values_are_float32 : bool
         Every value as sent is a float32 value: `traces_f32` holds them exactly, and
-        `body_sha256` hashed them as float32 (`canonical_digest`).
+        `body_sha256` hashed them as float32 (`passage_input.canonical_digest`).
     """
 
     body: PassageInput
@@ -83,7 +83,7 @@ class PreparedPassage:
     missing_sensors: tuple[str, ...]
     traces_f32: bytes
     n_samples: int
-    values_are_float32: bool = False
+    values_are_float32: bool
 
     def fingerprint_matches(self, stored_sha256: str) -> bool:
         """Whether a stored passage's fingerprint is this body's: today's, or the float64 form
@@ -134,12 +134,12 @@ def prepare_passage(
         ).reshape(len(rows), n_samples)
     if errors := no_response_errors(strain):
         raise InvalidInput("The passage recorded no strain; see 'errors'.", errors=errors)
-    values = narrowest_exact(strain)
+    values = narrowest_exact(strain)  # hashed in this form (`canonical_digest`), narrowed once
     # Values are bounded (|strain| <= 1e6) by the schema: no float32 overflow.
     traces = values if values.dtype == TRACE_DTYPE else values.astype(TRACE_DTYPE)
     return PreparedPassage(
         body=body,
-        body_sha256=canonical_digest(body, present, values),
+        body_sha256=values_digest(body, present, values),
         sensor_codes=present,
         missing_sensors=tuple(code for code in registered if code not in body.strain_microstrain),
         traces_f32=traces.tobytes(order="C"),
@@ -323,7 +323,7 @@ def ingest_new_passage(
     general path must answer: another database, a bridge not cached (or its f1 due for a
     re-read), or a vendor id already stored (a retry or a conflict, which take reads).
     """
-    if not repo.can_insert_without_session(engine):
+    if not can_insert_without_session(engine):
         return None
     new = _new_passage(bridge_id, body, settings, cache)
     if new is None:

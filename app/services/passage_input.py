@@ -97,14 +97,14 @@ def canonical_digest(body: PassageInput, sensor_codes: Sequence[str], strain: np
         Codes present, in the bridge's order; the row order of `strain`.
     strain : ndarray, shape (n_sensors, n_samples), float32 or float64
     """
-    return _digest(body, sensor_codes, narrowest_exact(strain))
+    return values_digest(body, sensor_codes, narrowest_exact(strain))
 
 
 def float64_digest(body: PassageInput, sensor_codes: Sequence[str], strain: np.ndarray) -> str:
     """The fingerprint of passages stored before `canonical_digest` hashed float32 values as
     such: the values always widened to float64. Differs from it only when every value is a
     float32 value; a retry of such a passage is recognised by it."""
-    return _digest(body, sensor_codes, np.asarray(strain, dtype="<f8"))
+    return values_digest(body, sensor_codes, np.asarray(strain, dtype="<f8"))
 
 
 def narrowest_exact(strain: np.ndarray) -> np.ndarray:
@@ -121,7 +121,9 @@ def narrowest_exact(strain: np.ndarray) -> np.ndarray:
     return strain.astype("<f8", copy=False)
 
 
-def _digest(body: PassageInput, sensor_codes: Sequence[str], values: np.ndarray) -> str:
+def values_digest(body: PassageInput, sensor_codes: Sequence[str], values: np.ndarray) -> str:
+    """`canonical_digest` of values already in the form to hash (`narrowest_exact`'s, or
+    float64 for `float64_digest`), for a caller that needs that form itself."""
     scalars = {
         **vendor_scalars(body),
         "passage_id": body.passage_id,
