@@ -25,7 +25,7 @@ from app.api.problems import install_problem_handlers
 from app.api.timeouts import BodyTimeoutMiddleware
 from app.config import Settings, concurrency_limit, get_settings
 from app.db.engine import POOL_TIMEOUT_S, build_engine, session_factory
-from app.services.ingestion import AsyncPassageWriter
+from app.services.ingestion import AsyncPassageWriter, can_insert_without_session
 
 #: Pooled connections beyond the concurrency limit: the probes (exempt from the limit) and a
 #: route that would hold a second connection.
@@ -81,8 +81,7 @@ def freeze_startup_objects() -> bool:
     schema, SQLAlchemy's mappers, imported modules), alive as long as the process. A full
     collection traversed them all: 90 ms of CPU (`bench/bench_gc.py`), during which the event
     loop answers nothing; the collector starts one by itself whenever the objects that survived
-    its younger generations reach a quarter of the old ones, which the first passages after
-    start-up soon do. ``gc.freeze`` moves them to a permanent generation the collector
+    its younger generations reach a quarter of the old ones. ``gc.freeze`` moves them to a permanent generation the collector
     skips (the standard library's remedy for this case); a collection first frees what start-up
     left as garbage. Objects reachable only from frozen ones in a cycle are never freed, hence
     once per process: the first app's start-up objects, not those of later apps in one process
@@ -122,7 +121,7 @@ EVENT_LOOP_WRITER_CONNECTIONS = 4
 
 def event_loop_writer(settings: Settings, engine: Engine) -> AsyncPassageWriter | None:
     """The writer of passages stored on the event loop (PostgreSQL, unless that is turned off)."""
-    if settings.ingest_on_event_loop_max_samples == 0 or engine.dialect.name != "postgresql":
+    if settings.ingest_on_event_loop_max_samples == 0 or not can_insert_without_session(engine):
         return None
     return AsyncPassageWriter(engine, EVENT_LOOP_WRITER_CONNECTIONS, POOL_TIMEOUT_S)
 

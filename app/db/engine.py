@@ -137,8 +137,7 @@ def read_only_session(factory: sessionmaker[Session]) -> Session:
     """
     bind = _READ_ONLY_BINDS.get(factory)
     if bind is None:
-        engine = factory.kw["bind"]
-        bind = _READ_ONLY_BINDS[factory] = engine.execution_options(**{READ_ONLY_OPTION: True})
+        bind = _READ_ONLY_BINDS[factory] = engine_of(factory).execution_options(**{READ_ONLY_OPTION: True})
     return factory(bind=bind)
 
 
