@@ -526,7 +526,7 @@ def interleaved_ratios(
     measured back to back on one server and one floor connection: ms, keyed (what, encoding).
 
     The two sides of each ratio (server / floor, f32le-base64 / JSON) are taken seconds apart in
-    every round, so a drift of the machine's speed (this one's moves by up to ~1.8x within
+    every round, so a drift of the machine's speed (this one's moves by up to ~2x within
     minutes) falls on both; measured minutes apart, one drift decided the ratio. An even number
     of rounds lets each encoding go first equally often.
     """
@@ -548,8 +548,7 @@ def interleaved_ratios(
         for round_ in range(rounds):
             row: dict[tuple[str, str], float] = {}
             # The server phases first, then the floors: a floor phase (this process, CPU-bound)
-            # left the server's caches cold for the phase after it, and the cheaper encoding's
-            # phase felt it most. Which encoding goes first alternates by round.
+            # ran right before every server phase. Which encoding goes first alternates by round.
             order = ENCODINGS if round_ % 2 == 0 else ENCODINGS[::-1]
             for encoding in order:
                 bodies = build_bodies(n, f"ratio-{encoding}-{round_}", encoding)

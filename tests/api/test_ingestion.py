@@ -6,6 +6,7 @@ import asyncio
 from datetime import timedelta
 
 import numpy as np
+import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, select
 
@@ -330,7 +331,7 @@ def test_a_lost_database_connection_is_503_and_the_next_passage_is_stored(
     gets 503 with Retry-After (its outcome indeterminate, so a retry is safe) and the pool starts
     afresh, so the next passage is stored."""
     if not database_url.startswith("postgresql"):
-        return  # SQLite has no connection to lose
+        pytest.skip("SQLite has no connection to lose")
     from sqlalchemy import text
 
     assert post(client, bridge, passage_body("before", MEASURED_AT, 20.0)).status_code == 202

@@ -236,8 +236,8 @@ def base64_samples_bound(text: str) -> int:
 
 def decode_f32le_base64(text: str) -> np.ndarray | None:
     """A base64 trace as its float32 values (a read-only view of the decoded bytes), or None if
-    malformed. Kept in float32: stored as float32, they are widened once, all traces together,
-    for the digest (`app.services.ingestion.prepare_passage`).
+    malformed. Kept in float32 from here to storage, and fingerprinted as float32
+    (`app.services.passage_input.canonical_digest`).
 
     Malformed: not the canonical standard base64 of its bytes (`BASE64_PATTERN`, with the
     unused bits of the last character zero, as every encoder writes them), or a decoded length
