@@ -324,14 +324,13 @@ def test_a_new_passage_is_stored_without_a_session_as_a_session_stores_it(
     assert count_rows(database_url) == (4, 4)
 
 
+@pytest.mark.parametrize("database_url", ["postgresql"], indirect=True)  # SQLite has no connection to lose
 def test_a_lost_database_connection_is_503_and_the_next_passage_is_stored(
     client: TestClient, bridge: dict, database_url: str
 ) -> None:
     """Every pooled connection killed (a database restart): the passage that meets a dead one
     gets 503 with Retry-After (its outcome indeterminate, so a retry is safe) and the pool starts
     afresh, so the next passage is stored."""
-    if not database_url.startswith("postgresql"):
-        pytest.skip("SQLite has no connection to lose")
     from sqlalchemy import text
 
     assert post(client, bridge, passage_body("before", MEASURED_AT, 20.0)).status_code == 202
